@@ -1,0 +1,1 @@
+"""Measurements on run outputs."""

@@ -1,0 +1,116 @@
+"""The `fluidsweep` command.
+
+Exit codes: 0 success, 1 a run that failed (unphysical state; see its summary.json), 2 bad input
+(scene, options), with the message on stderr and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+from fluidsweep.scene import Scene, SceneError, builtin_scenes, parse_override
+
+# `fluidsweep bench WHAT`: module fluidsweep.bench.<module> with add_arguments(p) and main(args)
+BENCHES = {
+    "contact-detection": (
+        "contact_detection",
+        "time per neighbour search against N (thesis Fig 3.3)",
+    ),
+    "dem": ("dem", "particle-steps per second of dry Hertz-Mindlin beds, beside LIGGGHTS"),
+    "accuracy": ("accuracy", "error against wall time for dt_safety and stiffness_scale"),
+}
+
+
+def _overrides(pairs: list[str]) -> dict:
+    return dict(parse_override(p) for p in pairs or [])
+
+
+def _cmd_run(args) -> int:
+    from fluidsweep.engine import RunFailed, run
+
+    if args.resume:
+        out = Path(args.resume)
+        if args.scene or args.set:
+            raise SceneError(
+                "--resume DIR continues the run in DIR as it was; give no SCENE or --set"
+            )
+    else:
+        if not args.scene:
+            raise SceneError("give a SCENE (a file or one of: " + ", ".join(builtin_scenes()) + ")")
+        scene = Scene.from_toml(args.scene, _overrides(args.set))
+        out = Path(args.out) if args.out else Path("runs") / scene.name
+    try:
+        result = run(
+            None if args.resume else scene, out, resume=bool(args.resume), quiet=args.quiet
+        )
+    except RunFailed as exc:
+        print(f"error: run failed: {exc}\n  (details in {out / 'summary.json'})", file=sys.stderr)
+        return 1
+    s = result.summary
+    if not args.quiet:
+        rate = s.get("particle_steps_per_s")
+        print(
+            f"{s['scene_name']}: {s['steps']} steps of {s['dem_dt']:.3g} s, "
+            f"{s['simulated_time_s']:.4g} s simulated in {s['wall_time_s']:.1f} s"
+            + (f" ({rate / 1e6:.2f} M particle-steps/s)" if rate else "")
+        )
+    print(f"results in {result.path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fluidsweep", description="CFD-DEM of wet and dry gas-fluidised beds."
+    )
+    from fluidsweep import __version__
+
+    parser.add_argument("--version", action="version", version=f"fluidsweep {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser(
+        "run",
+        help="run one simulation",
+        description="Run one simulation and write its run directory.",
+    )
+    p.add_argument(
+        "scene", nargs="?", help=f"a scene file, or a built-in scene: {', '.join(builtin_scenes())}"
+    )
+    p.add_argument("--out", help="run directory (default: runs/NAME)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="TABLE.KEY=VALUE",
+        help="override a scene key (repeatable), e.g. --set run.duration=0.5",
+    )
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_run)
+
+    b = sub.add_parser("bench", help="benchmarks", description="Benchmarks; ratios in one run.")
+    bsub = b.add_subparsers(dest="bench", required=True)
+    for name, (module, text) in BENCHES.items():
+        bp = bsub.add_parser(name, help=text, description=text)
+        mod = importlib.import_module(f"fluidsweep.bench.{module}")
+        mod.add_arguments(bp)
+        bp.set_defaults(func=mod.main)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SceneError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

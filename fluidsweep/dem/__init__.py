@@ -1,0 +1,1 @@
+"""The discrete-element method: particle state, neighbour search, contact forces, integration."""

@@ -1,0 +1,191 @@
+"""Pair and wall contact forces: the contact geometry once per pair, composed with the scalar laws
+of `fluidsweep.physics.contact` (PHYSICS.md 3, 4).
+
+Conventions: for a pair (a, b) the unit normal n points from b to a; v_n > 0 when they separate;
+the contact-point velocity of a relative to b is v_a - v_b + n x (R_a w_a + R_b w_b); the
+tangential spring xi (pair history) belongs to a, and the force on a is F_n n + F_t, on b its
+opposite. The torque on either body is -R n x F_t with its own R (a sphere sliding on a floor comes
+to pure rolling at 5/7 v0: tests/test_verification.py).
+
+The contact-parameter vector is `Material.contact_params()`: E*, G*, c_n, c_t, mu.
+"""
+
+import math
+
+from numba import njit
+
+from fluidsweep.physics.contact import (
+    coulomb_scale,
+    hertz_stiffness,
+    mindlin_stiffness,
+    normal_force,
+    tangential_damping,
+)
+
+# The six walls, as (axis, side): side 0 is the plane at the low corner, 1 at the high corner.
+WALL_NAMES = ("x0", "x1", "y0", "y1", "z0", "z1")
+
+
+@njit(cache=True)
+def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, xi, r_star, m_star, dt, cp):
+    """Force on body a of one contact; updates the tangential spring xi[0:3] in place.
+
+    Returns (fx, fy, fz, ftx, fty, ftz): total force and its tangential part.
+    """
+    e_star, g_star, c_n, c_t, mu = cp[0], cp[1], cp[2], cp[3], cp[4]
+    vn = vcx * nx + vcy * ny + vcz * nz
+    vtx = vcx - vn * nx
+    vty = vcy - vn * ny
+    vtz = vcz - vn * nz
+    k_n = hertz_stiffness(e_star, r_star)
+    f_n, f_el = normal_force(alpha, vn, k_n, m_star, c_n)
+    # keep the spring in the current tangent plane at its old length, then stretch it by v_t dt
+    old2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]
+    if old2 > 0.0:
+        xin = xi[0] * nx + xi[1] * ny + xi[2] * nz
+        px = xi[0] - xin * nx
+        py = xi[1] - xin * ny
+        pz = xi[2] - xin * nz
+        new2 = px * px + py * py + pz * pz
+        scale = math.sqrt(old2 / new2) if new2 > 0.0 else 0.0
+        xi[0] = px * scale
+        xi[1] = py * scale
+        xi[2] = pz * scale
+    xi[0] += vtx * dt
+    xi[1] += vty * dt
+    xi[2] += vtz * dt
+    k_t = mindlin_stiffness(g_star, r_star, alpha)
+    eta_t = tangential_damping(alpha, g_star, r_star, m_star, c_t)
+    ftx = -k_t * xi[0] - eta_t * vtx
+    fty = -k_t * xi[1] - eta_t * vty
+    ftz = -k_t * xi[2] - eta_t * vtz
+    ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+    s = coulomb_scale(ft, mu, f_el)
+    if s < 1.0:  # sliding: the spring carries exactly the Coulomb force
+        ftx *= s
+        fty *= s
+        ftz *= s
+        xi[0] = -ftx / k_t
+        xi[1] = -fty / k_t
+        xi[2] = -ftz / k_t
+    return f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz, ftx, fty, ftz
+
+
+@njit(cache=True)
+def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
+    """Add the contact forces of every pair in the list to f and tq.
+
+    Pairs out of contact have their spring reset.
+    Returns (largest overlap / smaller diameter, a particle of that contact, contacts).
+    """
+    worst = 0.0
+    who = -1
+    contacts = 0
+    for p in range(pairs.shape[0]):
+        a = pairs[p, 0]
+        b = pairs[p, 1]
+        dx = x[a, 0] - x[b, 0]
+        dy = x[a, 1] - x[b, 1]
+        dz = x[a, 2] - x[b, 2]
+        ra = radius[a]
+        rb = radius[b]
+        sum_r = ra + rb
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 >= sum_r * sum_r:
+            hist[p, 0] = 0.0
+            hist[p, 1] = 0.0
+            hist[p, 2] = 0.0
+            continue
+        dist = math.sqrt(d2)
+        alpha = sum_r - dist
+        nx = dx / dist
+        ny = dy / dist
+        nz = dz / dist
+        sx = ra * w[a, 0] + rb * w[b, 0]
+        sy = ra * w[a, 1] + rb * w[b, 1]
+        sz = ra * w[a, 2] + rb * w[b, 2]
+        vcx = v[a, 0] - v[b, 0] + ny * sz - nz * sy
+        vcy = v[a, 1] - v[b, 1] + nz * sx - nx * sz
+        vcz = v[a, 2] - v[b, 2] + nx * sy - ny * sx
+        r_star = ra * rb / sum_r
+        m_star = mass[a] * mass[b] / (mass[a] + mass[b])
+        fx, fy, fz, ftx, fty, ftz = _contact(
+            nx, ny, nz, alpha, vcx, vcy, vcz, hist[p], r_star, m_star, dt, cp
+        )
+        f[a, 0] += fx
+        f[a, 1] += fy
+        f[a, 2] += fz
+        f[b, 0] -= fx
+        f[b, 1] -= fy
+        f[b, 2] -= fz
+        # torque -R n x F_t on each body
+        cx = ny * ftz - nz * fty
+        cy = nz * ftx - nx * ftz
+        cz = nx * fty - ny * ftx
+        tq[a, 0] -= ra * cx
+        tq[a, 1] -= ra * cy
+        tq[a, 2] -= ra * cz
+        tq[b, 0] -= rb * cx
+        tq[b, 1] -= rb * cy
+        tq[b, 2] -= rb * cz
+        ratio = alpha / (2.0 * min(ra, rb))
+        if ratio > worst:
+            worst = ratio
+            who = a
+        contacts += 1
+    return worst, who, contacts
+
+
+@njit(cache=True)
+def wall_forces(x, v, w, radius, mass, wall_hist, walls, lo, hi, f, tq, cp, dt):
+    """Add the forces of the active plane walls (walls[k] for k in WALL_NAMES order).
+
+    A wall is a flat body of the particles' material with infinite mass and radius: R* = R, m* = m.
+    Returns (largest overlap / diameter, its particle, contacts).
+    """
+    worst = 0.0
+    who = -1
+    contacts = 0
+    for i in range(x.shape[0]):
+        r = radius[i]
+        for k in range(6):
+            if not walls[k]:
+                continue
+            axis = k // 2
+            if k % 2 == 0:
+                gap = x[i, axis] - lo[axis]
+                sign = 1.0
+            else:
+                gap = hi[axis] - x[i, axis]
+                sign = -1.0
+            h = wall_hist[i, k]
+            if gap >= r:
+                h[0] = 0.0
+                h[1] = 0.0
+                h[2] = 0.0
+                continue
+            alpha = r - gap
+            nx = sign if axis == 0 else 0.0
+            ny = sign if axis == 1 else 0.0
+            nz = sign if axis == 2 else 0.0
+            sx = r * w[i, 0]
+            sy = r * w[i, 1]
+            sz = r * w[i, 2]
+            vcx = v[i, 0] + ny * sz - nz * sy
+            vcy = v[i, 1] + nz * sx - nx * sz
+            vcz = v[i, 2] + nx * sy - ny * sx
+            fx, fy, fz, ftx, fty, ftz = _contact(
+                nx, ny, nz, alpha, vcx, vcy, vcz, h, r, mass[i], dt, cp
+            )
+            f[i, 0] += fx
+            f[i, 1] += fy
+            f[i, 2] += fz
+            tq[i, 0] -= r * (ny * ftz - nz * fty)
+            tq[i, 1] -= r * (nz * ftx - nx * ftz)
+            tq[i, 2] -= r * (nx * fty - ny * ftx)
+            ratio = alpha / (2.0 * r)
+            if ratio > worst:
+                worst = ratio
+                who = i
+            contacts += 1
+    return worst, who, contacts

@@ -1,0 +1,144 @@
+"""Velocity-Verlet time stepping of the DEM (PHYSICS.md 8), with Verlet-list maintenance.
+
+One step: half kick (v += dt/2 F/m, w += dt/2 T/I), drift (x += dt v), rebuild the pair list if a
+particle has moved more than half the skin since the last build, forces at the new positions, half
+kick. Forces use the half-step velocities (as LAMMPS/LIGGGHTS nve/sphere do).
+"""
+
+import numpy as np
+from numba import njit
+
+from fluidsweep.dem.forces import pair_forces, wall_forces
+from fluidsweep.dem.neighbors import (
+    carry_history,
+    max_displacement_sq,
+    search_brute,
+    search_nbs,
+    search_sort,
+)
+
+SEARCH_CODES = {"nbs": 0, "sort": 1, "brute": 2}
+
+# Run status codes returned by `advance`.
+OK, NOT_FINITE, OVERLAP, LEFT_BOX = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def kick(v, w, f, tq, inv_mass, inv_inertia, half_dt):
+    for i in range(v.shape[0]):
+        a = half_dt * inv_mass[i]
+        b = half_dt * inv_inertia[i]
+        for k in range(3):
+            v[i, k] += a * f[i, k]
+            w[i, k] += b * tq[i, k]
+
+
+@njit(cache=True)
+def drift(x, v, lo, hi, dt):
+    """x += dt v; returns the first particle whose centre left the box (or is NaN), else -1."""
+    bad = -1
+    for i in range(x.shape[0]):
+        for k in range(3):
+            x[i, k] += dt * v[i, k]
+            if not (lo[k] <= x[i, k] <= hi[k]) and bad < 0:
+                bad = i
+    return bad
+
+
+@njit(cache=True)
+def search_code(code, x, radius, ids, skin, lo, hi):
+    if code == 0:
+        return search_nbs(x, radius, ids, skin, lo, hi)
+    if code == 1:
+        return search_sort(x, radius, ids, skin)
+    return search_brute(x, radius, ids, skin)
+
+
+@njit(cache=True)
+def compute_forces(
+    x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, walls, lo, hi, gravity, cp, dt
+):
+    """Gravity plus contact forces at the current state.
+
+    Returns (worst overlap ratio, its particle, contacts)."""
+    for i in range(x.shape[0]):
+        for k in range(3):
+            f[i, k] = mass[i] * gravity[k]
+            tq[i, k] = 0.0
+    worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt)
+    worst_w, who_w, n_w = wall_forces(
+        x, v, w, radius, mass, wall_hist, walls, lo, hi, f, tq, cp, dt
+    )
+    if worst_w > worst_p:
+        return worst_w, who_w, n_p + n_w
+    return worst_p, who_p, n_p + n_w
+
+
+@njit(cache=True)
+def advance(
+    x,
+    v,
+    w,
+    f,
+    tq,
+    radius,
+    mass,
+    inv_mass,
+    inv_inertia,
+    ids,
+    n_ids,
+    wall_hist,
+    pairs,
+    hist,
+    x_build,
+    walls,
+    lo,
+    hi,
+    gravity,
+    cp,
+    dt,
+    skin,
+    code,
+    nsteps,
+    overlap_limit,
+):
+    """Run up to nsteps velocity-Verlet steps; stops early at the first failure.
+
+    Returns (pairs, hist, steps done, rebuilds, worst overlap ratio, contacts, status, particle).
+    """
+    half = 0.5 * dt
+    trigger = (0.5 * skin) ** 2
+    rebuilds = 0
+    worst_run = 0.0
+    contacts = 0
+    for step in range(nsteps):
+        kick(v, w, f, tq, inv_mass, inv_inertia, half)
+        bad = drift(x, v, lo, hi, dt)
+        if bad >= 0:
+            status = NOT_FINITE if not np.isfinite(x[bad]).all() else LEFT_BOX
+            return pairs, hist, step + 1, rebuilds, worst_run, contacts, status, bad
+        if max_displacement_sq(x, x_build) > trigger:
+            new_pairs = search_code(code, x, radius, ids, skin, lo, hi)
+            hist = carry_history(pairs, hist, new_pairs, ids, n_ids)
+            pairs = new_pairs
+            x_build[:] = x
+            rebuilds += 1
+        worst, who, contacts = compute_forces(
+            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, walls, lo, hi, gravity, cp, dt
+        )
+        kick(v, w, f, tq, inv_mass, inv_inertia, half)
+        if worst > worst_run:
+            worst_run = worst
+        if worst > overlap_limit:
+            return pairs, hist, step + 1, rebuilds, worst_run, contacts, OVERLAP, who
+    return pairs, hist, nsteps, rebuilds, worst_run, contacts, OK, -1
+
+
+@njit(cache=True)
+def kinetic_energy(v, w, mass, inertia):
+    """Translational plus rotational kinetic energy, J."""
+    e = 0.0
+    for i in range(v.shape[0]):
+        e += 0.5 * mass[i] * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+        e += 0.5 * inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+    return e

@@ -1,0 +1,228 @@
+"""Neighbour search and Verlet pair lists with pair history that survives every rebuild.
+
+Three searches return the same set of pairs closer than their cutoff (R_i + R_j + skin):
+- `search_nbs`: the cell decomposition of thesis 3.2 (Munjiza and Andrews 1998): particles are
+  binned into cells at least one cutoff wide by a counting sort, and only occupied cells are
+  visited, each against its own particles and 13 forward neighbour cells. Cells are one cutoff wide
+  (a diameter plus the skin) rather than one diameter, so a single ring of cells suffices.
+- `search_sort`: sort along the longest axis, then a binary search for each particle's window.
+- `search_brute`: all pairs, for reference.
+Pairs are returned as local indices (a, b) ordered so that ids[a] < ids[b], which gives each pair one
+orientation whatever the search or the rank: its history is keyed by the two global ids.
+"""
+
+import numpy as np
+from numba import njit
+
+SEARCHES = ("nbs", "sort", "brute")
+
+
+@njit(cache=True)
+def _append(buf, count, a, b):
+    if count == buf.shape[0]:
+        bigger = np.empty((2 * buf.shape[0] + 16, 2), dtype=buf.dtype)
+        bigger[:count] = buf[:count]
+        buf = bigger
+    buf[count, 0] = a
+    buf[count, 1] = b
+    return buf, count + 1
+
+
+@njit(cache=True)
+def _close(x, radius, skin, i, j):
+    cut = radius[i] + radius[j] + skin
+    dx = x[i, 0] - x[j, 0]
+    dy = x[i, 1] - x[j, 1]
+    dz = x[i, 2] - x[j, 2]
+    return dx * dx + dy * dy + dz * dz < cut * cut
+
+
+@njit(cache=True)
+def _oriented(ids, i, j):
+    if ids[i] < ids[j]:
+        return i, j
+    return j, i
+
+
+@njit(cache=True)
+def search_brute(x, radius, ids, skin):
+    """All pairs i < j closer than R_i + R_j + skin: O(N^2), the reference."""
+    n = x.shape[0]
+    buf = np.empty((4 * n + 16, 2), dtype=np.int32)
+    count = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if _close(x, radius, skin, i, j):
+                a, b = _oriented(ids, i, j)
+                buf, count = _append(buf, count, a, b)
+    return buf[:count].copy()
+
+
+@njit(cache=True)
+def search_sort(x, radius, ids, skin):
+    """Sort along the longest extent, then binary-search each particle's window: O(N log N + N w)."""
+    n = x.shape[0]
+    buf = np.empty((4 * n + 16, 2), dtype=np.int32)
+    count = 0
+    if n == 0:
+        return buf[:0].copy()
+    axis = 0
+    best = -1.0
+    for k in range(3):
+        extent = x[:, k].max() - x[:, k].min()
+        if extent > best:
+            best = extent
+            axis = k
+    key = x[:, axis].copy()
+    order = np.argsort(key)
+    sorted_key = key[order]
+    reach = 2.0 * radius.max() + skin
+    for s in range(n):
+        i = order[s]
+        end = np.searchsorted(sorted_key, sorted_key[s] + reach, side="right")
+        for t in range(s + 1, end):
+            j = order[t]
+            if _close(x, radius, skin, i, j):
+                a, b = _oriented(ids, i, j)
+                buf, count = _append(buf, count, a, b)
+    return buf[:count].copy()
+
+
+@njit(cache=True)
+def search_nbs(x, radius, ids, skin, lo, hi):
+    """Cell decomposition (thesis 3.2): only occupied cells are visited. lo, hi: the box corners."""
+    n = x.shape[0]
+    buf = np.empty((4 * n + 16, 2), dtype=np.int32)
+    count = 0
+    if n == 0:
+        return buf[:0].copy()
+    h = 2.0 * radius.max() + skin
+    nc = np.empty(3, dtype=np.int64)
+    width = np.empty(3)
+    for k in range(3):
+        nc[k] = max(1, int((hi[k] - lo[k]) / h))
+        width[k] = (hi[k] - lo[k]) / nc[k]
+    cell = np.empty(n, dtype=np.int64)
+    cxyz = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for k in range(3):
+            c = int((x[i, k] - lo[k]) / width[k])
+            cxyz[i, k] = min(max(c, 0), nc[k] - 1)
+        cell[i] = (cxyz[i, 2] * nc[1] + cxyz[i, 1]) * nc[0] + cxyz[i, 0]
+    ncell = nc[0] * nc[1] * nc[2]
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    # forward half of the 26 neighbours: each pair of cells is visited once
+    stencil = np.empty((13, 3), dtype=np.int64)
+    m = 0
+    for dz in range(2):
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                if dz == 1 or dy == 1 or (dy == 0 and dx == 1):
+                    stencil[m, 0] = dx
+                    stencil[m, 1] = dy
+                    stencil[m, 2] = dz
+                    m += 1
+    s = 0
+    while s < n:  # one occupied cell per pass
+        c = cell[order[s]]
+        e = start[c + 1]
+        i0 = order[s]
+        cx, cy, cz = cxyz[i0, 0], cxyz[i0, 1], cxyz[i0, 2]
+        for p in range(s, e):
+            i = order[p]
+            for q in range(p + 1, e):
+                j = order[q]
+                if _close(x, radius, skin, i, j):
+                    a, b = _oriented(ids, i, j)
+                    buf, count = _append(buf, count, a, b)
+        for m in range(stencil.shape[0]):
+            ox = cx + stencil[m, 0]
+            oy = cy + stencil[m, 1]
+            oz = cz + stencil[m, 2]
+            if ox < 0 or oy < 0 or oz < 0 or ox >= nc[0] or oy >= nc[1] or oz >= nc[2]:
+                continue
+            d = (oz * nc[1] + oy) * nc[0] + ox
+            for p in range(s, e):
+                i = order[p]
+                for q in range(start[d], start[d + 1]):
+                    j = order[q]
+                    if _close(x, radius, skin, i, j):
+                        a, b = _oriented(ids, i, j)
+                        buf, count = _append(buf, count, a, b)
+        s = e
+    return buf[:count].copy()
+
+
+@njit(cache=True)
+def carry_history(old_pairs, old_hist, new_pairs, ids, n_ids):
+    """History of the new list: each pair that existed before keeps its state, new pairs start at 0.
+
+    Pairs are matched by the key ids[a] * n_ids + ids[b] (global ids, so this also works after
+    particles are reordered or have moved between ranks). Only pairs with non-zero history count.
+    """
+    width = old_hist.shape[1]
+    new_hist = np.zeros((new_pairs.shape[0], width))
+    active = 0
+    for p in range(old_pairs.shape[0]):
+        for k in range(width):
+            if old_hist[p, k] != 0.0:
+                active += 1
+                break
+    if active == 0:
+        return new_hist
+    keys = np.empty(active, dtype=np.int64)
+    rows = np.empty(active, dtype=np.int64)
+    m = 0
+    for p in range(old_pairs.shape[0]):
+        for k in range(width):
+            if old_hist[p, k] != 0.0:
+                keys[m] = ids[old_pairs[p, 0]] * n_ids + ids[old_pairs[p, 1]]
+                rows[m] = p
+                m += 1
+                break
+    order = np.argsort(keys)
+    keys = keys[order]
+    rows = rows[order]
+    for p in range(new_pairs.shape[0]):
+        key = ids[new_pairs[p, 0]] * n_ids + ids[new_pairs[p, 1]]
+        at = np.searchsorted(keys, key)
+        if at < active and keys[at] == key:
+            for k in range(width):
+                new_hist[p, k] = old_hist[rows[at], k]
+    return new_hist
+
+
+@njit(cache=True)
+def max_displacement_sq(x, x_ref):
+    """Largest squared displacement since the last build; NaN if any position is not finite."""
+    worst = 0.0
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - x_ref[i, 0]
+        dy = x[i, 1] - x_ref[i, 1]
+        dz = x[i, 2] - x_ref[i, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if not d2 <= worst:  # also catches NaN
+            if d2 != d2:
+                return d2
+            worst = d2
+    return worst
+
+
+def search(method, x, radius, ids, skin, lo, hi):
+    """Dispatch to one of SEARCHES by name."""
+    if method == "nbs":
+        return search_nbs(x, radius, ids, skin, lo, hi)
+    if method == "sort":
+        return search_sort(x, radius, ids, skin)
+    if method == "brute":
+        return search_brute(x, radius, ids, skin)
+    raise ValueError(f"unknown neighbour search {method!r}; choose one of {SEARCHES}")

@@ -1,0 +1,419 @@
+"""The time loop of one simulation, assembled from the scene's effects, and its run directory.
+
+`run(scene, out_dir)` writes (DESIGN.md): scene.toml, summary.json, timeseries.parquet,
+snapshots.h5 (+ .xdmf) and checkpoint.h5; `run(..., resume=True)` continues from the checkpoint and
+ends with the same state as the uninterrupted run. summary.json says "running" until the run ends
+and "ok" only once everything else is written, all files are replaced atomically.
+
+Effects: a scene with particles has the DEM (`dem`). The gas (`gas`) and liquid bridges
+(`bridges`) plug in as stages of `Simulation.advance` when they exist; a scene without them builds
+nothing of theirs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fluidsweep.analysis.bed import packing_fraction
+from fluidsweep.dem import integrate
+from fluidsweep.dem.fill import lattice
+from fluidsweep.dem.state import DemState
+from fluidsweep.io.checkpoint import read_checkpoint, write_checkpoint
+from fluidsweep.io.files import write_json, write_parquet, write_text
+from fluidsweep.io.snapshots import SnapshotWriter
+from fluidsweep.materials import Material, auto_time_step
+from fluidsweep.progress import Progress
+from fluidsweep.scene import Scene, SceneError
+
+OVERLAP_LIMIT = 0.10  # a run stops when any overlap exceeds 10 % of a diameter
+MAX_CHUNK = 20000  # steps per compiled call between progress updates
+
+
+class RunFailed(RuntimeError):
+    """The simulation became unphysical; the message names the step, the particle and the cause."""
+
+
+@dataclass
+class RunResult:
+    path: Path
+    summary: dict
+
+    @property
+    def timeseries(self) -> pd.DataFrame:
+        return pd.read_parquet(self.path / "timeseries.parquet")
+
+
+def choose_time_step(scene: Scene, material: Material) -> tuple[float, dict]:
+    """The DEM time step: auto (materials.auto_time_step) or the scene's, checked against the bound.
+
+    The reference impact speed is the largest of the free-fall speed over the box height, the
+    fastest initial velocity and 1 m/s.
+    """
+    d, p, n = scene["domain"], scene["particles"], scene["numerics"]
+    speeds = [math.sqrt(2.0 * d["gravity"] * d["height"]), 1.0]
+    if p["velocities"]:
+        speeds.append(float(np.linalg.norm(np.asarray(p["velocities"]), axis=1).max()))
+    dt_auto, info = auto_time_step(material, n["dt_safety"], max(speeds))
+    if n["dt"] == "auto":
+        return dt_auto, info
+    dt = float(n["dt"])
+    if dt > info["stability_bound"]:
+        raise SceneError(
+            f"numerics.dt = {dt:.4g} s exceeds the stability bound {info['stability_bound']:.4g} s "
+            f"(Rayleigh time {info['rayleigh_time']:.4g} s, Hertz contact time "
+            f"{info['hertz_contact_time']:.4g} s / 5 at {info['reference_speed']:.3g} m/s); "
+            f'use a smaller dt or dt = "auto"'
+        )
+    return dt, info
+
+
+def initial_state(scene: Scene) -> DemState:
+    """Explicit positions and velocities from the scene, or the perturbed lattice at rest."""
+    d, p = scene["domain"], scene["particles"]
+    if p["positions"] is not None:
+        x = np.asarray(p["positions"], dtype=float).reshape(-1, 3)
+    else:
+        x = lattice(
+            p["count"], p["radius"], d["width"], d["height"], d["thickness"], scene["run"]["seed"]
+        )
+    v = np.asarray(p["velocities"], dtype=float).reshape(-1, 3) if p["velocities"] else 0 * x
+    return DemState.new(x, v, p["radius"], p["density"])
+
+
+def is_planar(scene: Scene, state: DemState) -> bool:
+    """True when the motion stays exactly in the mid-plane z = T/2: every sphere spans the box's
+    thickness, sits in that plane and has no out-of-plane motion. Then the front and back walls
+    only ever touch at zero overlap and are left out of the step (exactly, not approximately)."""
+    t = scene["domain"]["thickness"]
+    return bool(
+        np.all(state.radius == 0.5 * t)
+        and np.all(state.x[:, 2] == 0.5 * t)
+        and np.all(state.v[:, 2] == 0.0)
+        and np.all(state.w[:, :2] == 0.0)
+    )
+
+
+class Simulation:
+    """One simulation: the state and the compiled step assembled for the scene's effects."""
+
+    def __init__(self, scene: Scene, state: DemState | None = None):
+        self.scene = scene
+        self.effects = scene.effects
+        d, p, n = scene["domain"], scene["particles"], scene["numerics"]
+        self.material = Material.from_scene(scene)
+        self.dt, self.dt_info = choose_time_step(scene, self.material)
+        self.state = state if state is not None else initial_state(scene)
+        self.lo = np.zeros(3)
+        self.hi = np.array([d["width"], d["height"], d["thickness"]])
+        self.gravity = np.array([0.0, -d["gravity"], 0.0])
+        self.planar = is_planar(scene, self.state)
+        self.walls = np.array([True, True, True, True, not self.planar, not self.planar])
+        self.cp = self.material.contact_params()
+        self.skin = n["neighbor_skin"] * 2.0 * p["radius"]
+        self.search_code = integrate.SEARCH_CODES[n["neighbor_search"]]
+        self.n_ids = int(self.state.ids.max()) + 1 if self.state.n else 1
+        self.rebuilds = 0
+        self.max_overlap = 0.0
+        self.contacts = 0
+        if self.state.step == 0:
+            self.advance(0)  # builds the list and the forces at t = 0
+
+    def _prime(self) -> None:
+        s = self.state
+        s.pairs = integrate.search_code(
+            self.search_code, s.x, s.radius, s.ids, self.skin, self.lo, self.hi
+        )
+        s.hist = np.zeros((len(s.pairs), 3))
+        s.x_build[:] = s.x
+        worst, _, self.contacts = integrate.compute_forces(
+            s.x,
+            s.v,
+            s.w,
+            s.f,
+            s.tq,
+            s.radius,
+            s.mass,
+            s.wall_hist,
+            s.pairs,
+            s.hist,
+            self.walls,
+            self.lo,
+            self.hi,
+            self.gravity,
+            self.cp,
+            self.dt,
+        )
+        self.max_overlap = max(self.max_overlap, worst)
+
+    def advance(self, nsteps: int) -> None:
+        """Advance by nsteps DEM steps (0: only prepare the list and forces); raise RunFailed."""
+        s = self.state
+        if s.n == 0:
+            s.step += nsteps
+            s.time = s.step * self.dt
+            return
+        if nsteps == 0:
+            self._prime()
+            return
+        pairs, hist, done, rebuilds, worst, contacts, status, bad = integrate.advance(
+            s.x,
+            s.v,
+            s.w,
+            s.f,
+            s.tq,
+            s.radius,
+            s.mass,
+            1.0 / s.mass,
+            1.0 / s.inertia,
+            s.ids,
+            self.n_ids,
+            s.wall_hist,
+            s.pairs,
+            s.hist,
+            s.x_build,
+            self.walls,
+            self.lo,
+            self.hi,
+            self.gravity,
+            self.cp,
+            self.dt,
+            self.skin,
+            self.search_code,
+            nsteps,
+            OVERLAP_LIMIT,
+        )
+        s.pairs, s.hist = pairs, hist
+        s.step += done
+        s.time = s.step * self.dt
+        self.rebuilds += rebuilds
+        self.contacts = contacts
+        self.max_overlap = max(self.max_overlap, worst)
+        if status != integrate.OK:
+            raise RunFailed(self._failure(status, bad, worst))
+
+    def _failure(self, status: int, bad: int, worst: float) -> str:
+        s = self.state
+        pid = int(s.ids[bad]) if bad >= 0 else -1
+        where = f"at step {s.step} (t = {s.time:.6g} s), particle {pid}"
+        bound = self.dt_info["stability_bound"]
+        dt_hint = (
+            f"the time step may be too large (dt = {self.dt:.3g} s, stability bound "
+            f"{bound:.3g} s): lower numerics.dt_safety or numerics.dt"
+        )
+        if status == integrate.NOT_FINITE:
+            return f"non-finite position {where}; {dt_hint}"
+        if status == integrate.LEFT_BOX:
+            return (
+                f"particle left the box {where}, position {s.x[bad].tolist()}; {dt_hint}, "
+                "or the particles are too fast for the walls' stiffness"
+            )
+        return (
+            f"overlap of {100 * worst:.1f} % of a diameter (limit {100 * OVERLAP_LIMIT:.0f} %) "
+            f"{where}; the contacts are too soft for the load (raise "
+            f"numerics.stiffness_scale) or {dt_hint}"
+        )
+
+    def kinetic_energy(self) -> float:
+        s = self.state
+        return float(integrate.kinetic_energy(s.v, s.w, s.mass, s.inertia)) if s.n else 0.0
+
+
+def _versions() -> dict:
+    import numba
+
+    from fluidsweep import __version__
+
+    return {
+        "fluidsweep": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+    }
+
+
+class _RunDir:
+    """The files of one run directory and the bookkeeping that goes into them."""
+
+    def __init__(self, path: Path, scene: Scene):
+        self.path = path
+        self.scene = scene
+
+    def write_summary(self, summary: dict) -> None:
+        write_json(self.path / "summary.json", summary)
+
+    def write_timeseries(self, rows: list[dict]) -> None:
+        write_parquet(self.path / "timeseries.parquet", pd.DataFrame(rows))
+
+
+def run(
+    scene: Scene | str | Path,
+    out_dir: str | Path,
+    *,
+    resume: bool = False,
+    quiet: bool = False,
+    progress_stream=None,
+) -> RunResult:
+    """Run one simulation into `out_dir` (created); with resume=True continue the run there."""
+    out = Path(out_dir)
+    if resume:
+        if not (out / "checkpoint.h5").is_file():
+            raise SceneError(
+                f"--resume {out}: no checkpoint.h5 there; start the run without --resume"
+            )
+        scene = Scene.from_toml(out / "scene.toml")
+        state, extra = read_checkpoint(out / "checkpoint.h5")
+        rows = json.loads(extra["timeseries"])
+        carried = json.loads(extra["carried"])
+    else:
+        if not isinstance(scene, Scene):
+            scene = Scene.from_toml(scene)
+        state, rows, carried = None, [], {}
+    out.mkdir(parents=True, exist_ok=True)
+    rd = _RunDir(out, scene)
+    summary = {
+        "status": "running",
+        "error": None,
+        "scene_name": scene.name,
+        "scene_hash": scene.hash(),
+        "effects": list(scene.effects),
+        "ranks": 1,
+        "versions": _versions(),
+    }
+    if not resume:
+        write_text(out / "scene.toml", scene.to_toml())
+        for stale in ("checkpoint.h5", "snapshots.h5", "snapshots.xdmf", "timeseries.parquet"):
+            (out / stale).unlink(missing_ok=True)
+    rd.write_summary(summary)
+    wall0 = time.perf_counter()
+    sim = None
+    try:
+        sim = Simulation(scene, state)
+        summary.update(_run_loop(sim, rd, rows, carried, quiet, progress_stream))
+        summary["status"] = "ok"
+    except (RunFailed, KeyboardInterrupt) as exc:
+        summary["status"] = "failed"
+        summary["error"] = str(exc) or type(exc).__name__
+        raise
+    except Exception as exc:
+        summary["status"] = "failed"
+        summary["error"] = f"{type(exc).__name__}: {exc}"
+        raise
+    finally:
+        summary["wall_time_s"] = carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0
+        if sim is not None:
+            summary.update(_describe(sim))
+        if rows:
+            rd.write_timeseries(rows)
+        rd.write_summary(summary)
+    return RunResult(out, summary)
+
+
+def _describe(sim: Simulation) -> dict:
+    s, m = sim.state, sim.material
+    return {
+        "n_particles": s.n,
+        "dem_dt": sim.dt,
+        "steps": s.step,
+        "simulated_time_s": s.time,
+        "planar": sim.planar,
+        "time_step_bounds": sim.dt_info,
+        "restitution": m.restitution,
+        "damping_c": m.damping_c,
+        "youngs_modulus_used": m.youngs_modulus,
+    }
+
+
+def _row(sim: Simulation, phase: str, max_overlap: float) -> dict:
+    return {
+        "t": sim.state.time,
+        "step": sim.state.step,
+        "phase": phase,
+        "kinetic_energy_j": sim.kinetic_energy(),
+        "n_contacts": sim.contacts,
+        "max_overlap_ratio": max_overlap,
+    }
+
+
+def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, stream) -> dict:
+    wall0 = time.perf_counter()
+    scene, s = sim.scene, sim.state
+    r = scene["run"]
+    settle_steps = round(r["settle_time"] / sim.dt)
+    total = settle_steps + round(r["duration"] / sim.dt)
+    every = max(1, round(r["output_interval"] / sim.dt))
+    snaps = None
+    if scene["output"]["snapshots"] and s.n:
+        snaps = SnapshotWriter(rd.path / "snapshots.h5", s.ids, s.radius, s.color)
+        snaps.truncate(carried.get("frames", 0))
+    step_time = carried.get("step_time_s", 0.0)
+    rebuilds = carried.get("neighbor_rebuilds", 0)
+    worst_run = carried.get("max_overlap_ratio", 0.0)
+
+    def output(phase):
+        nonlocal worst_run
+        worst_run = max(worst_run, sim.max_overlap)
+        rows.append(_row(sim, phase, sim.max_overlap))
+        sim.max_overlap = 0.0
+        if snaps is not None:
+            snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w)
+        now = {
+            "frames": snaps.frames if snaps else 0,
+            "step_time_s": step_time,
+            "neighbor_rebuilds": rebuilds + sim.rebuilds,
+            "max_overlap_ratio": worst_run,
+            "wall_time_s": carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0,
+        }
+        write_checkpoint(
+            rd.path / "checkpoint.h5",
+            s,
+            {"carried": json.dumps(now), "timeseries": json.dumps(rows)},
+        )
+        rd.write_timeseries(rows)
+
+    if s.step == 0:
+        if settle_steps == 0:
+            _start_main_phase(sim)
+        output("settle" if settle_steps else "run")
+    progress = Progress(total * sim.dt, quiet=quiet, stream=stream, label=scene.name)
+    while s.step < total:
+        target = min(total, (s.step // every + 1) * every)
+        if s.step < settle_steps:
+            target = min(target, settle_steps)
+        while s.step < target:
+            chunk = min(target - s.step, MAX_CHUNK)
+            t0 = time.perf_counter()
+            try:
+                sim.advance(chunk)
+            finally:
+                step_time += time.perf_counter() - t0
+            progress.update(s.time, f"{sim.contacts} contacts")
+        if s.step == settle_steps and settle_steps:
+            _start_main_phase(sim)
+        if s.step % every == 0 or s.step == total or s.step == settle_steps:
+            output("settle" if s.step <= settle_steps and settle_steps else "run")
+    progress.close()
+    worst_run = max(worst_run, sim.max_overlap)
+    result = {
+        "neighbor_rebuilds": rebuilds + sim.rebuilds,
+        "max_overlap_ratio": worst_run,
+        "step_time_s": step_time,
+        "particle_steps_per_s": s.n * s.step / step_time if step_time > 0 else None,
+        "n_contacts_final": sim.contacts,
+    }
+    if s.n:
+        result["packing_fraction"] = packing_fraction(s.x, s.radius, sim.hi)
+    return result
+
+
+def _start_main_phase(sim: Simulation) -> None:
+    """End of settling: colour the bed by side for the mixing measurement (thesis 4.2)."""
+    s = sim.state
+    s.color[:] = (s.x[:, 0] >= 0.5 * sim.hi[0]).astype(np.int8)

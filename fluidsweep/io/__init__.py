@@ -1,0 +1,1 @@
+"""Run outputs: atomic files, HDF5 snapshots with an XDMF sidecar, checkpoints."""

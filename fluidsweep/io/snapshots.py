@@ -1,0 +1,106 @@
+"""Snapshots in HDF5, ordered by particle id, with an XDMF sidecar that ParaView opens.
+
+Layout (DESIGN.md): /time (S), /particles/{id, radius, color} (N), and
+/particles/{position, velocity, angular_velocity} (S, N, 3).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from fluidsweep.io.files import write_text
+
+SERIES = ("position", "velocity", "angular_velocity")
+
+
+class SnapshotWriter:
+    """Appends one frame per output time; `truncate(k)` drops frames past k (used on resume)."""
+
+    def __init__(self, path: str | Path, ids, radius, color):
+        self.path = Path(path)
+        order = np.argsort(ids)
+        with h5py.File(self.path, "a") as h5:
+            if "time" not in h5:
+                n = len(ids)
+                h5.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8")
+                g = h5.create_group("particles")
+                g["id"] = np.asarray(ids)[order]
+                g["radius"] = np.asarray(radius)[order]
+                g.create_dataset("color", data=np.asarray(color)[order])
+                for name in SERIES:
+                    g.create_dataset(
+                        name, shape=(0, n, 3), maxshape=(None, n, 3), dtype="f8", chunks=(1, n, 3)
+                    )
+
+    @property
+    def frames(self) -> int:
+        with h5py.File(self.path, "r") as h5:
+            return h5["time"].shape[0]
+
+    def truncate(self, frames: int) -> None:
+        with h5py.File(self.path, "a") as h5:
+            h5["time"].resize((frames,))
+            for name in SERIES:
+                h5["particles"][name].resize(frames, axis=0)
+
+    def append(self, t: float, ids, color, position, velocity, angular_velocity) -> None:
+        order = np.argsort(ids)
+        with h5py.File(self.path, "a") as h5:
+            k = h5["time"].shape[0]
+            h5["time"].resize((k + 1,))
+            h5["time"][k] = t
+            g = h5["particles"]
+            g["color"][...] = np.asarray(color)[order]
+            for name, data in zip(SERIES, (position, velocity, angular_velocity), strict=True):
+                g[name].resize(k + 1, axis=0)
+                g[name][k] = np.asarray(data)[order]
+        self.write_xdmf()
+
+    def write_xdmf(self) -> None:
+        """An XDMF 3 temporal collection of point clouds referencing the HDF5 datasets."""
+        with h5py.File(self.path, "r") as h5:
+            times = h5["time"][...]
+            n = h5["particles/id"].shape[0]
+        h5name = self.path.name
+        steps = []
+        for k, t in enumerate(times):
+
+            def hyper(name, k=k):
+                return (
+                    f'<DataItem ItemType="HyperSlab" Dimensions="{n} 3" Type="HyperSlab">'
+                    f'<DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {n} 3</DataItem>'
+                    f'<DataItem Dimensions="{len(times)} {n} 3" NumberType="Float" Precision="8" '
+                    f'Format="HDF">{h5name}:/particles/{name}</DataItem></DataItem>'
+                )
+
+            scalars = "".join(
+                f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
+                f'<DataItem Dimensions="{n}" NumberType="{typ}" Precision="{prec}" Format="HDF">'
+                f"{h5name}:/particles/{name}</DataItem></Attribute>"
+                for name, typ, prec in (
+                    ("id", "Int", 8),
+                    ("radius", "Float", 8),
+                    ("color", "Int", 1),
+                )
+            )
+            vectors = "".join(
+                f'<Attribute Name="{name}" AttributeType="Vector" Center="Node">{hyper(name)}'
+                "</Attribute>"
+                for name in ("velocity", "angular_velocity")
+            )
+            steps.append(
+                f'<Grid Name="particles" GridType="Uniform"><Time Value="{t!r}"/>'
+                f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>'
+                f'<Geometry GeometryType="XYZ">{hyper("position")}</Geometry>'
+                f"{scalars}{vectors}</Grid>"
+            )
+        text = (
+            '<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>'
+            '<Grid Name="snapshots" GridType="Collection" CollectionType="Temporal">\n'
+            + "\n".join(steps)
+            + "\n</Grid></Domain></Xdmf>\n"
+        )
+        write_text(self.path.with_suffix(".xdmf"), text)

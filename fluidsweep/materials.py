@@ -1,0 +1,164 @@
+"""Derived material constants, the restitution calibration of the damping, and time-step bounds.
+
+PHYSICS.md sections 2, 3 and 8. One material for particles and walls (a wall is a flat body of
+the same material with infinite mass and radius).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+
+def shear_modulus(youngs_modulus: float, poisson_ratio: float) -> float:
+    """G = E / (2 (1 + nu))."""
+    return youngs_modulus / (2.0 * (1.0 + poisson_ratio))
+
+
+def effective_youngs(e1: float, nu1: float, e2: float, nu2: float) -> float:
+    """1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2 (eq 2-6)."""
+    return 1.0 / ((1.0 - nu1**2) / e1 + (1.0 - nu2**2) / e2)
+
+
+def effective_shear(g1: float, nu1: float, g2: float, nu2: float) -> float:
+    """Mindlin's 1/G* = (2 - nu1)/G1 + (2 - nu2)/G2.
+
+    The printed eq 2-10 uses (1 - nu^2)/G, which is not Mindlin's result (PHYSICS.md 2).
+    """
+    return 1.0 / ((2.0 - nu1) / g1 + (2.0 - nu2) / g2)
+
+
+def _tsuji_restitution(c: float) -> float:
+    """Restitution of the dimensionless Tsuji-Hertz contact s'' + c s^(1/4) s' + s^(3/2) = 0.
+
+    Scaling the overlap by (m v0^2 / k_n)^(2/5) and time by that length over v0 removes m, k_n and
+    v0 from F = k_n a^(3/2) + c sqrt(m k_n) a^(1/4) a' (PHYSICS.md 3), so e depends on c alone. The
+    contact ends when the (non-pulling) force first returns to zero; e is then -s'.
+    """
+    from scipy.integrate import solve_ivp
+
+    def rhs(_t, y):
+        s, v = y
+        sp = max(s, 0.0)
+        return [v, -(sp**1.5 + c * sp**0.25 * v)]
+
+    def force_zero(_t, y):
+        s, v = y
+        return max(s, 0.0) ** 1.5 + c * max(s, 0.0) ** 0.25 * v if y[1] < 0 else 1.0
+
+    force_zero.terminal = True
+    force_zero.direction = -1
+    sol = solve_ivp(rhs, (0.0, 20.0), [0.0, 1.0], events=force_zero, rtol=1e-11, atol=1e-13)
+    if sol.t_events[0].size == 0:
+        return 0.0
+    return -float(sol.y_events[0][0][1])
+
+
+@lru_cache(maxsize=64)
+def damping_from_restitution(e: float) -> float:
+    """Tsuji damping constant c with eta_n = c sqrt(m* k_n) that gives restitution e."""
+    if e >= 1.0:
+        return 0.0
+    from scipy.optimize import brentq
+
+    return float(brentq(lambda c: _tsuji_restitution(c) - e, 0.0, 20.0, xtol=1e-12))
+
+
+def restitution_from_damping(c: float) -> float:
+    """The restitution that damping constant c implies (e.g. the thesis' c = 2)."""
+    return _tsuji_restitution(c)
+
+
+def rayleigh_time(radius: float, density: float, shear: float, poisson_ratio: float) -> float:
+    """T_R = pi R sqrt(rho / G) / (0.1631 nu + 0.8766) (PHYSICS.md 8)."""
+    return math.pi * radius * math.sqrt(density / shear) / (0.1631 * poisson_ratio + 0.8766)
+
+
+def hertz_contact_time(m_eff: float, r_eff: float, e_eff: float, speed: float) -> float:
+    """Duration of an elastic Hertz impact at approach speed v.
+
+    For F = k_n a^(3/2), k_n = (4/3) E* sqrt(R*): the peak overlap is a_max = (5 m* v^2 / (4 k_n))^(2/5)
+    and t_c = 2 (a_max / v) int_0^1 (1 - x^(5/2))^(-1/2) dx = 2.9432 a_max / v (Johnson 1985, 11.2).
+    """
+    k = 4.0 / 3.0 * e_eff * math.sqrt(r_eff)
+    a_max = (5.0 * m_eff * speed**2 / (4.0 * k)) ** 0.4
+    return 2.0 * 1.4716 * a_max / speed
+
+
+@dataclass(frozen=True)
+class Material:
+    """The constants the contact kernels need, for one material and its walls."""
+
+    radius: float
+    density: float
+    youngs_modulus: float  # after stiffness_scale
+    poisson_ratio: float
+    friction: float
+    restitution: float  # the e the damping gives
+    damping_c: float
+    tangential_damping: bool
+
+    @classmethod
+    def from_scene(cls, scene) -> Material:
+        p, n = scene["particles"], scene["numerics"]
+        if p["damping"] == "critical":
+            c = 2.0
+            e = restitution_from_damping(c)
+        else:
+            e = p["restitution"]
+            c = damping_from_restitution(e)
+        return cls(
+            radius=p["radius"],
+            density=p["density"],
+            youngs_modulus=p["youngs_modulus"] * n["stiffness_scale"],
+            poisson_ratio=p["poisson_ratio"],
+            friction=p["friction"],
+            restitution=e,
+            damping_c=c,
+            tangential_damping=p["tangential_damping"],
+        )
+
+    @property
+    def shear_modulus(self) -> float:
+        return shear_modulus(self.youngs_modulus, self.poisson_ratio)
+
+    @property
+    def mass(self) -> float:
+        return self.density * 4.0 / 3.0 * math.pi * self.radius**3
+
+    def pair_constants(self) -> tuple[float, float]:
+        """(E*, G*) between two particles of this material; a wall has the same pair."""
+        e, nu, g = self.youngs_modulus, self.poisson_ratio, self.shear_modulus
+        return effective_youngs(e, nu, e, nu), effective_shear(g, nu, g, nu)
+
+    def contact_params(self) -> np.ndarray:
+        """The parameter vector of the contact kernels: E*, G*, c_n, c_t, mu."""
+        e_star, g_star = self.pair_constants()
+        c_t = self.damping_c if self.tangential_damping else 0.0
+        return np.array([e_star, g_star, self.damping_c, c_t, self.friction])
+
+    def time_step_bounds(self, speed: float) -> dict[str, float]:
+        """The stability bounds on dt: Rayleigh time and Hertz contact time at `speed`."""
+        e_star, _ = self.pair_constants()
+        m = self.mass
+        return {
+            "rayleigh_time": rayleigh_time(
+                self.radius, self.density, self.shear_modulus, self.poisson_ratio
+            ),
+            "hertz_contact_time": hertz_contact_time(m / 2, self.radius / 2, e_star, speed),
+        }
+
+
+# Steps per Hertz collision that the auto time step guarantees at dt_safety = 1.
+STEPS_PER_CONTACT = 5.0
+
+
+def auto_time_step(material: Material, dt_safety: float, speed: float) -> tuple[float, dict]:
+    """dt = dt_safety * min(T_R, t_c(speed) / 5): at the default safety 0.2, at least 25 steps per
+    collision at `speed` and 1/5 of the Rayleigh time. Returns dt and the bounds used."""
+    b = material.time_step_bounds(speed)
+    bound = min(b["rayleigh_time"], b["hertz_contact_time"] / STEPS_PER_CONTACT)
+    return dt_safety * bound, dict(b, stability_bound=bound, reference_speed=speed)

@@ -1,0 +1,54 @@
+"""Hertz-Mindlin contact laws with Tsuji damping (PHYSICS.md sections 3 and 4).
+
+Scalar functions only; the pair and wall kernels in `fluidsweep.dem.forces` compute the contact
+geometry once and compose these.
+"""
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True)
+def hertz_stiffness(e_star, r_star):
+    """k_n = (4/3) E* sqrt(R*) (eq 2-7), so that F_el = k_n alpha^(3/2)."""
+    return 4.0 / 3.0 * e_star * math.sqrt(r_star)
+
+
+@njit(cache=True)
+def normal_force(alpha, v_n, k_n, m_star, c_n):
+    """Hertz normal force with Tsuji et al. (1992) damping; returns (F_n, F_n_elastic).
+
+    F_n = k_n alpha^(3/2) - c sqrt(m* k_n) alpha^(1/4) v_n, with v_n > 0 when the surfaces
+    separate. The printed eq 2-3 (eta_n v_n alpha, eta_n = 2 sqrt(m k_n)) has inconsistent units;
+    with Tsuji's alpha^(1/4) the restitution does not depend on the impact speed, so c = c(e)
+    (`fluidsweep.materials.damping_from_restitution`). The total is clipped at zero: the contact
+    never pulls.
+    """
+    sqrt_a = math.sqrt(alpha)
+    f_el = k_n * alpha * sqrt_a
+    f = f_el - c_n * math.sqrt(m_star * k_n) * math.sqrt(sqrt_a) * v_n
+    if f < 0.0:
+        f = 0.0
+    return f, f_el
+
+
+@njit(cache=True)
+def mindlin_stiffness(g_star, r_star, alpha):
+    """k_t = 8 G* sqrt(R* alpha) (Mindlin 1949, the Hertz-Mindlin no-slip model; eq 2-8)."""
+    return 8.0 * g_star * math.sqrt(r_star * alpha)
+
+
+@njit(cache=True)
+def tangential_damping(alpha, g_star, r_star, m_star, c_t):
+    """eta_t alpha^(1/4) with eta_t = c sqrt(m* 8 G* sqrt(R*)): the Tsuji form with k_t."""
+    return c_t * math.sqrt(m_star * 8.0 * g_star * math.sqrt(r_star)) * math.sqrt(math.sqrt(alpha))
+
+
+@njit(cache=True)
+def coulomb_scale(f_t_trial, mu, f_n):
+    """Factor <= 1 that brings a trial tangential force of magnitude f_t_trial to mu F_n (sliding)."""
+    limit = mu * f_n
+    if f_t_trial > limit and f_t_trial > 0.0:
+        return limit / f_t_trial
+    return 1.0

@@ -1,0 +1,368 @@
+"""The scene: a validated, frozen description of one simulation, read from TOML.
+
+Every key has a type, a default (PHYSICS.md) and a check. Unknown tables or keys, wrong types and
+impossible values raise `SceneError`, whose message names the key and says how to fix it. The
+effects a scene calls for (``dem``, later ``gas`` and ``bridges``) are derived from it, so that the
+engine assembles only what they need.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+
+class SceneError(ValueError):
+    """A scene that cannot be run; the message names the key and the fix."""
+
+
+def _positive(v):
+    return None if v > 0 else "must be > 0"
+
+
+def _non_negative(v):
+    return None if v >= 0 else "must be >= 0"
+
+
+def _restitution(v):
+    return None if 0 < v <= 1 else "must lie in (0, 1]; 1 is elastic, glass beads are about 0.9"
+
+
+def _poisson(v):
+    return None if -1 < v < 0.5 else "must lie in (-1, 0.5)"
+
+
+def _dt(v):
+    if v == "auto":
+        return None
+    if isinstance(v, str):
+        return 'must be "auto" or a time step in seconds'
+    return None if v > 0 else 'must be > 0 seconds, or "auto"'
+
+
+def _choice(*options):
+    def check(v):
+        return None if v in options else f"must be one of {', '.join(map(repr, options))}"
+
+    return check
+
+
+def _vectors(v):
+    if not isinstance(v, list) or not all(
+        isinstance(r, list) and len(r) == 3 and all(isinstance(c, int | float) for c in r)
+        for r in v
+    ):
+        return "must be a list of [x, y, z] triples of numbers"
+    return None
+
+
+# table -> key -> (type, default, check, doc). A default of REQUIRED must be given by the scene.
+REQUIRED = object()
+NUMBER = (int, float)
+SCHEMA: dict[str, dict[str, tuple]] = {
+    "domain": {
+        "width": (NUMBER, REQUIRED, _positive, "box width along x, m"),
+        "height": (NUMBER, REQUIRED, _positive, "box height along y, m"),
+        "thickness": (NUMBER, REQUIRED, _positive, "box thickness along z, m"),
+        "gravity": (NUMBER, 9.81, _non_negative, "gravitational acceleration along -y, m/s^2"),
+    },
+    "particles": {
+        "count": (int, None, _non_negative, "number of particles (omit with explicit positions)"),
+        "radius": (NUMBER, 5.0e-4, _positive, "particle radius, m"),
+        "density": (NUMBER, 2600.0, _positive, "solid density, kg/m^3"),
+        "youngs_modulus": (NUMBER, 66e9, _positive, "Young's modulus E, Pa"),
+        "poisson_ratio": (NUMBER, 0.25, _poisson, "Poisson ratio"),
+        "friction": (NUMBER, 0.29, _non_negative, "Coulomb friction coefficient"),
+        "restitution": (NUMBER, 0.9, _restitution, "normal coefficient of restitution"),
+        "damping": (
+            str,
+            "restitution",
+            _choice("restitution", "critical"),
+            '"restitution": damping calibrated to give e; "critical": the thesis\' c = 2',
+        ),
+        "tangential_damping": (bool, True, None, "damp the tangential spring with the same c(e)"),
+        "positions": (list, None, _vectors, "explicit centres [[x, y, z], ...]; skips the pour"),
+        "velocities": (list, None, _vectors, "explicit velocities [[vx, vy, vz], ...]"),
+    },
+    "numerics": {
+        "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
+        "dt_safety": (NUMBER, 0.2, _positive, "fraction of the stability bound used by auto dt"),
+        "stiffness_scale": (NUMBER, 1.0, _positive, "factor on E (softening); auto dt follows"),
+        "gas_substeps": (int, 1, _positive, "DEM steps per gas step"),
+        "neighbor_skin": (NUMBER, 0.1, _positive, "Verlet skin as a fraction of the diameter"),
+        "neighbor_search": (
+            str,
+            "nbs",
+            _choice("nbs", "sort", "brute"),
+            "neighbour search: NBS cells, sort plus binary search, or brute force",
+        ),
+    },
+    "run": {
+        "settle_time": (NUMBER, 0.0, _non_negative, "time to let the pour settle (gas off), s"),
+        "duration": (NUMBER, REQUIRED, _non_negative, "simulated time after settling, s"),
+        "output_interval": (NUMBER, None, _positive, "time between outputs, s (default: 1/20 run)"),
+        "seed": (int, 0, _non_negative, "seed of the lattice perturbation"),
+    },
+    "output": {
+        "snapshots": (bool, True, None, "write snapshots.h5 and its XDMF sidecar"),
+    },
+}
+TOP_LEVEL = {"name": (str, "scene", None, "the scene's name")}
+# Tables of the specification that later versions implement: a clear refusal, not a silent ignore.
+NOT_YET = {
+    "gas": "the gas phase (issue 4)",
+    "liquid": "liquid bridges (issue 3)",
+}
+
+
+def _type_name(t) -> str:
+    if isinstance(t, tuple):
+        return " or ".join(sorted({_type_name(x) for x in t}))
+    return {int: "an integer", float: "a number", str: "a string", bool: "true/false"}.get(
+        t, t.__name__
+    )
+
+
+def _check_value(where: str, value, typ, check):
+    if (
+        isinstance(value, bool)
+        and typ is not bool
+        and bool not in (typ if isinstance(typ, tuple) else (typ,))
+    ):
+        raise SceneError(f"{where} = {value!r}: expected {_type_name(typ)}, not true/false")
+    if not isinstance(value, typ):
+        raise SceneError(f"{where} = {value!r}: expected {_type_name(typ)}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SceneError(f"{where} = {value!r}: must be a finite number")
+    if check is not None:
+        problem = check(value)
+        if problem:
+            raise SceneError(f"{where} = {value!r}: {problem}")
+    return float(value) if typ is NUMBER else value
+
+
+def _unknown(kind: str, name: str, known) -> SceneError:
+    close = difflib.get_close_matches(name, list(known), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return SceneError(f"unknown {kind} {name!r}{hint}; known: {', '.join(sorted(known))}")
+
+
+def resolve(data: dict[str, Any]) -> dict[str, Any]:
+    """Check a raw scene mapping and return it with every default filled in."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in SCHEMA:
+            if not isinstance(value, dict):
+                raise SceneError(f"[{key}] must be a table")
+            continue
+        if key in NOT_YET:
+            raise SceneError(
+                f"[{key}]: {NOT_YET[key]} is not implemented in this version of fluidsweep; "
+                f"remove the [{key}] table to run the scene without it"
+            )
+        if key not in TOP_LEVEL:
+            raise _unknown("top-level key or table", key, list(SCHEMA) + list(TOP_LEVEL))
+    typ, default, check, _ = TOP_LEVEL["name"]
+    out["name"] = _check_value("name", data.get("name", default), typ, check)
+    for table, keys in SCHEMA.items():
+        given = data.get(table, {})
+        for key in given:
+            if key not in keys:
+                raise _unknown(f"key in [{table}]", key, keys)
+        resolved = {}
+        for key, (typ, default, check, _) in keys.items():
+            where = f"{table}.{key}"
+            if key in given:
+                resolved[key] = _check_value(where, given[key], typ, check)
+            elif default is REQUIRED:
+                raise SceneError(f"{where} is required; add `{key} = ...` to the [{table}] table")
+            else:
+                resolved[key] = default
+        out[table] = resolved
+    _check_consistency(out)
+    return out
+
+
+def _check_consistency(s: dict[str, Any]) -> None:
+    d, p, r = s["domain"], s["particles"], s["run"]
+    radius = p["radius"]
+    if 2 * radius > d["thickness"] * (1 + 1e-12):
+        raise SceneError(
+            f"particles.radius = {radius}: the diameter {2 * radius} exceeds domain.thickness = "
+            f"{d['thickness']}; make the box at least one diameter thick"
+        )
+    if 2 * radius > d["width"] or 2 * radius > d["height"]:
+        raise SceneError("particles.radius: a particle does not fit in the box; enlarge [domain]")
+    pos, vel = p["positions"], p["velocities"]
+    if pos is not None:
+        if p["count"] is not None and p["count"] != len(pos):
+            raise SceneError(
+                f"particles.count = {p['count']} but {len(pos)} positions are given; "
+                "omit count or make them agree"
+            )
+        p["count"] = len(pos)
+        _check_positions(pos, radius, d)
+    elif p["count"] is None:
+        raise SceneError("particles.count is required unless particles.positions is given")
+    if vel is not None:
+        if pos is None:
+            raise SceneError("particles.velocities needs particles.positions (one per particle)")
+        if len(vel) != len(pos):
+            raise SceneError(
+                f"particles.velocities has {len(vel)} rows for {len(pos)} positions; give one each"
+            )
+    if r["output_interval"] is None:
+        total = r["settle_time"] + r["duration"]
+        r["output_interval"] = total / 20 if total > 0 else 1.0
+
+
+def _check_positions(pos, radius, d) -> None:
+    import numpy as np
+
+    x = np.asarray(pos, dtype=float).reshape(-1, 3)
+    box = np.array([d["width"], d["height"], d["thickness"]])
+    tol = 1e-9 * radius
+    low = x - radius < -tol
+    high = x + radius > box + tol
+    if low.any() or high.any():
+        i = int(np.nonzero((low | high).any(axis=1))[0][0])
+        raise SceneError(
+            f"particles.positions[{i}] = {pos[i]}: the particle crosses a wall (its centre must lie "
+            f"at least one radius inside the box 0..{box.tolist()})"
+        )
+    if len(x) > 1:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(x).query_pairs(2 * radius * (1 - 1e-9), output_type="ndarray")
+        if len(pairs):
+            i, j = (int(v) for v in pairs[0])
+            raise SceneError(
+                f"particles.positions[{i}] and [{j}] overlap (centres "
+                f"{np.linalg.norm(x[i] - x[j]):.6g} m apart, less than one diameter); "
+                f"{len(pairs)} overlapping pair(s) in all"
+            )
+
+
+def _merge_override(data: dict, dotted: str, value) -> None:
+    table, _, key = dotted.partition(".")
+    if not key:
+        if table in TOP_LEVEL:
+            data[table] = value
+            return
+        raise SceneError(f"override {dotted!r}: write it as table.key=value, e.g. run.duration=0.5")
+    if table not in SCHEMA and table not in NOT_YET:
+        raise _unknown("table", table, SCHEMA)
+    data.setdefault(table, {})[key] = value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"run.duration=0.5"`` -> ("run.duration", 0.5); the value is read as TOML, else a string."""
+    key, sep, raw = text.partition("=")
+    if not sep:
+        raise SceneError(f"--set {text!r}: expected table.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key.strip(), value
+
+
+def builtin_scenes() -> list[str]:
+    return sorted(
+        p.name[:-5]
+        for p in resources.files("fluidsweep.scenes").iterdir()
+        if p.name.endswith(".toml")
+    )
+
+
+def _load_toml(source: str | Path) -> tuple[dict, str]:
+    path = Path(source)
+    if not path.exists() and str(source) in builtin_scenes():
+        text = resources.files("fluidsweep.scenes").joinpath(f"{source}.toml").read_text()
+        where = f"built-in scene {source!r}"
+    elif path.is_file():
+        text = path.read_text()
+        where = str(path)
+    else:
+        raise SceneError(
+            f"scene {str(source)!r}: no such file and no built-in scene of that name; "
+            f"built-in scenes: {', '.join(builtin_scenes())}"
+        )
+    try:
+        return tomllib.loads(text), where
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{where}: not valid TOML: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A resolved scene: every table with every key, defaults filled in. Read-only."""
+
+    data: dict[str, Any] = field(repr=False)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], overrides: dict[str, Any] | None = None) -> Scene:
+        merged = json.loads(json.dumps(data))  # a deep copy that also rejects non-data values
+        for dotted, value in (overrides or {}).items():
+            _merge_override(merged, dotted, value)
+        return cls(resolve(merged))
+
+    @classmethod
+    def from_toml(cls, source: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
+        """Load a scene file, or a built-in scene by name, and apply ``{"table.key": value}``."""
+        data, where = _load_toml(source)
+        try:
+            return cls.from_dict(data, overrides)
+        except SceneError as exc:
+            raise SceneError(f"{where}: {exc}") from None
+
+    def __getitem__(self, table: str) -> dict[str, Any]:
+        return self.data[table]
+
+    @property
+    def name(self) -> str:
+        return self.data["name"]
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        """The physics this scene calls for; the engine builds exactly these."""
+        return ("dem",) if self.data["particles"]["count"] > 0 else ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(self.data))
+
+    def hash(self) -> str:
+        """SHA-256 of the canonical JSON of the resolved scene (its identity in studies)."""
+        text = json.dumps(self.data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def to_toml(self) -> str:
+        """The resolved scene as TOML; loading it gives the same scene (and the same hash)."""
+        lines = [f"name = {_toml_value(self.data['name'])}"]
+        for table in SCHEMA:
+            lines.append(f"\n[{table}]")
+            for key, value in self.data[table].items():
+                if value is not None:
+                    lines.append(f"{key} = {_toml_value(value)}")
+        return "\n".join(lines) + "\n"
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")

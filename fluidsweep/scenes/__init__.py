@@ -1,0 +1,1 @@
+"""Built-in scenes, shipped with the package (`fluidsweep run NAME`)."""
