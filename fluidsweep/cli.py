@@ -61,6 +61,14 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    module, text = BENCHES[args.what]
+    mod = importlib.import_module(f"fluidsweep.bench.{module}")
+    parser = argparse.ArgumentParser(prog=f"fluidsweep bench {args.what}", description=text)
+    mod.add_arguments(parser)
+    return mod.main(parser.parse_args(args.options))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fluidsweep", description="CFD-DEM of wet and dry gas-fluidised beds."
@@ -89,13 +97,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_run)
 
-    b = sub.add_parser("bench", help="benchmarks", description="Benchmarks; ratios in one run.")
-    bsub = b.add_subparsers(dest="bench", required=True)
-    for name, (module, text) in BENCHES.items():
-        bp = bsub.add_parser(name, help=text, description=text)
-        mod = importlib.import_module(f"fluidsweep.bench.{module}")
-        mod.add_arguments(bp)
-        bp.set_defaults(func=mod.main)
+    b = sub.add_parser(
+        "bench",
+        help="benchmarks",
+        description="Benchmarks, each printing ratios measured in one run (JIT warm-up excluded). "
+        + "; ".join(f"{k}: {v[1]}" for k, v in BENCHES.items()),
+    )
+    b.add_argument("what", choices=sorted(BENCHES), help="which benchmark")
+    b.add_argument("options", nargs=argparse.REMAINDER, help="its options (fluidsweep bench WHAT -h)")
+    b.set_defaults(func=_cmd_bench)
     return parser
 
 
