@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from fluidsweep.analysis.bed import packing_fraction
-from fluidsweep.dem import integrate
+from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
 from fluidsweep.dem.state import DemState
 from fluidsweep.io.checkpoint import read_checkpoint, write_checkpoint
@@ -123,74 +123,42 @@ class Simulation:
         self.rebuilds = 0
         self.max_overlap = 0.0
         self.contacts = 0
-        if self.state.step == 0:
-            self.advance(0)  # builds the list and the forces at t = 0
+        s = self.state
+        self.inv_mass = 1.0 / s.mass if s.n else s.mass
+        self.inv_inertia = 1.0 / s.inertia if s.n else s.mass
+        if s.step == 0:
+            self._prime()
+        else:  # resumed: the wall list is a function of the positions at the last build
+            self.wall_list = forces.wall_candidates(s.x_build, s.radius, self.walls, self.lo,
+                                                    self.hi, self.skin)
 
     def _prime(self) -> None:
+        """Build the lists and the forces at the initial state."""
         s = self.state
-        s.pairs = integrate.search_code(
-            self.search_code, s.x, s.radius, s.ids, self.skin, self.lo, self.hi
-        )
+        s.pairs = integrate.search_code(self.search_code, s.x, s.radius, s.ids, self.skin,
+                                        self.lo, self.hi)
         s.hist = np.zeros((len(s.pairs), 3))
         s.x_build[:] = s.x
+        self.wall_list = forces.wall_candidates(s.x, s.radius, self.walls, self.lo, self.hi,
+                                                self.skin)
         worst, _, self.contacts = integrate.compute_forces(
-            s.x,
-            s.v,
-            s.w,
-            s.f,
-            s.tq,
-            s.radius,
-            s.mass,
-            s.wall_hist,
-            s.pairs,
-            s.hist,
-            self.walls,
-            self.lo,
-            self.hi,
-            self.gravity,
-            self.cp,
-            self.dt,
-        )
+            s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, s.wall_hist.reshape(-1, 3), s.pairs,
+            s.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.dt)
         self.max_overlap = max(self.max_overlap, worst)
 
     def advance(self, nsteps: int) -> None:
-        """Advance by nsteps DEM steps (0: only prepare the list and forces); raise RunFailed."""
+        """Advance by nsteps DEM steps; raise RunFailed if the state becomes unphysical."""
         s = self.state
-        if s.n == 0:
+        if s.n == 0 or nsteps == 0:
             s.step += nsteps
             s.time = s.step * self.dt
             return
-        if nsteps == 0:
-            self._prime()
-            return
-        pairs, hist, done, rebuilds, worst, contacts, status, bad = integrate.advance(
-            s.x,
-            s.v,
-            s.w,
-            s.f,
-            s.tq,
-            s.radius,
-            s.mass,
-            1.0 / s.mass,
-            1.0 / s.inertia,
-            s.ids,
-            self.n_ids,
-            s.wall_hist,
-            s.pairs,
-            s.hist,
-            s.x_build,
-            self.walls,
-            self.lo,
-            self.hi,
-            self.gravity,
-            self.cp,
-            self.dt,
-            self.skin,
-            self.search_code,
-            nsteps,
-            OVERLAP_LIMIT,
-        )
-        s.pairs, s.hist = pairs, hist
+        pairs, hist, wall_list, done, rebuilds, worst, contacts, status, bad = integrate.advance(
+            s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, self.inv_mass, self.inv_inertia, s.ids,
+            self.n_ids, s.wall_hist.reshape(-1, 3), s.pairs, s.hist, self.wall_list, s.x_build,
+            self.walls, self.lo, self.hi, self.gravity, self.cp, self.dt, self.skin,
+            self.search_code, nsteps, OVERLAP_LIMIT)
+        s.pairs, s.hist, self.wall_list = pairs, hist, wall_list
         s.step += done
         s.time = s.step * self.dt
         self.rebuilds += rebuilds

@@ -42,8 +42,7 @@ def _find_mpirun() -> list[str]:
     for name in ("mpirun.openmpi", "orterun", "mpirun", "mpiexec"):
         path = shutil.which(name)
         if path:
-            openmpi = "openmpi" in os.path.realpath(path) or Path(path).name in (
-                "mpirun.openmpi", "orterun")
+            openmpi = "openmpi" in os.path.realpath(path) or Path(path).name in ("mpirun.openmpi", "orterun")
             root = hasattr(os, "geteuid") and os.geteuid() == 0
             return [path, "--allow-run-as-root"] if (openmpi and root) else [path]
     raise RuntimeError("no MPI launcher (mpirun.openmpi/orterun/mpirun) found for ranks > 1")
@@ -73,8 +72,14 @@ def deck_dir() -> Path:
 def write_lattice(n: int, width: float, path: str | os.PathLike, seed: int = 12345) -> Path:
     """Write a data file (and ``<path>.csv``) for ``n`` spheres with the decks' gen_lattice.py."""
     path = Path(path)
-    cmd = [sys.executable, str(deck_dir() / "gen_lattice.py"), str(int(n)), repr(float(width)),
-           str(path), str(int(seed))]
+    cmd = [
+        sys.executable,
+        str(deck_dir() / "gen_lattice.py"),
+        str(int(n)),
+        repr(float(width)),
+        str(path),
+        str(int(seed)),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"gen_lattice.py failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
@@ -88,9 +93,20 @@ def _tail(path: Path, n: int = 40) -> str:
         return "(no log written)"
 
 
-def run_liggghts(data_file, *, E: float, dt: float, skin: float, width: float, coh: str = "none",
-                 nwarm: int = 0, nrun: int = 20000, ranks: int = 1, workdir,
-                 timeout: float | None = None) -> dict:
+def run_liggghts(
+    data_file,
+    *,
+    E: float,
+    dt: float,
+    skin: float,
+    width: float,
+    coh: str = "none",
+    nwarm: int = 0,
+    nrun: int = 20000,
+    ranks: int = 1,
+    workdir,
+    timeout: float | None = None,
+) -> dict:
     """Run in.bench on ``data_file`` and return the timing of the ``nrun`` timed steps.
 
     The deck files are copied into ``workdir`` (in.bench includes in.common and
@@ -107,9 +123,20 @@ def run_liggghts(data_file, *, E: float, dt: float, skin: float, width: float, c
     for f in decks.glob("in.*"):
         shutil.copyfile(f, workdir / f.name)
     log = workdir / "log.bench"
-    args = {"data": Path(data_file).resolve(), "E": E, "dt": dt, "skin": skin, "W": width,
-            "coh": coh, "nwarm": int(nwarm), "nrun": int(nrun)}
-    cmd = [exe, "-in", "in.bench", "-log", str(log), "-screen", "none"]
+    args = {
+        "data": Path(data_file).resolve(),
+        "E": E,
+        "dt": dt,
+        "skin": skin,
+        "W": width,
+        "coh": coh,
+        "nwarm": int(nwarm),
+        "nrun": int(nrun),
+    }
+    # Screen output goes to a line-buffered stdout rather than "-screen none": on an error
+    # LIGGGHTS calls MPI_Abort, which loses whatever the (buffered) log had not written.
+    stdbuf = shutil.which("stdbuf")
+    cmd = ([stdbuf, "-oL"] if stdbuf else []) + [exe, "-in", "in.bench", "-log", str(log)]
     for k, v in args.items():
         cmd += ["-var", k, str(v)]
     if ranks > 1:
@@ -121,15 +148,27 @@ def run_liggghts(data_file, *, E: float, dt: float, skin: float, width: float, c
     text = log.read_text(errors="replace") if log.is_file() else ""
     loops = _LOOP_RE.findall(text)
     if proc.returncode != 0 or not loops:
-        raise RuntimeError(f"LIGGGHTS failed (rc={proc.returncode}): {' '.join(cmd)}\n"
-                           f"--- log tail ---\n{_tail(log)}\n--- stderr ---\n{proc.stderr[-2000:]}")
+        raise RuntimeError(
+            f"LIGGGHTS failed (rc={proc.returncode}): {' '.join(cmd)}\n"
+            f"--- log tail ---\n{_tail(log)}\n"
+            f"--- stdout tail ---\n{proc.stdout[-3000:]}\n"
+            f"--- stderr ---\n{proc.stderr[-1000:]}"
+        )
     t, procs, steps, atoms = loops[-1]
     t, procs, steps, atoms = float(t), int(procs), int(steps), int(atoms)
     if steps != int(nrun) or procs != int(ranks):
-        raise RuntimeError(f"last Loop time line is {steps} steps on {procs} procs, expected "
-                           f"{nrun} on {ranks}:\n{_tail(log)}")
-    return {"loop_time_s": t, "steps": steps, "atoms": atoms,
-            "particle_steps_per_s": atoms * steps / t, "ranks": ranks, "command": cmd}
+        raise RuntimeError(
+            f"last Loop time line is {steps} steps on {procs} procs, expected "
+            f"{nrun} on {ranks}:\n{_tail(log)}"
+        )
+    return {
+        "loop_time_s": t,
+        "steps": steps,
+        "atoms": atoms,
+        "particle_steps_per_s": atoms * steps / t,
+        "ranks": ranks,
+        "command": cmd,
+    }
 
 
 def lattice_positions_csv(path) -> np.ndarray:

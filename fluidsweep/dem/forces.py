@@ -12,6 +12,7 @@ The contact-parameter vector is `Material.contact_params()`: E*, G*, c_n, c_t, m
 
 import math
 
+import numpy as np
 from numba import njit
 
 from fluidsweep.physics.contact import (
@@ -27,8 +28,8 @@ WALL_NAMES = ("x0", "x1", "y0", "y1", "z0", "z1")
 
 
 @njit(cache=True)
-def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, xi, r_star, m_star, dt, cp):
-    """Force on body a of one contact; updates the tangential spring xi[0:3] in place.
+def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, cp):
+    """Force on body a of one contact; updates its tangential spring hist[row, 0:3] in place.
 
     Returns (fx, fy, fz, ftx, fty, ftz): total force and its tangential part.
     """
@@ -40,34 +41,40 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, xi, r_star, m_star, dt, cp):
     k_n = hertz_stiffness(e_star, r_star)
     f_n, f_el = normal_force(alpha, vn, k_n, m_star, c_n)
     # keep the spring in the current tangent plane at its old length, then stretch it by v_t dt
-    old2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]
+    x0 = hist[row, 0]
+    x1 = hist[row, 1]
+    x2 = hist[row, 2]
+    old2 = x0 * x0 + x1 * x1 + x2 * x2
     if old2 > 0.0:
-        xin = xi[0] * nx + xi[1] * ny + xi[2] * nz
-        px = xi[0] - xin * nx
-        py = xi[1] - xin * ny
-        pz = xi[2] - xin * nz
-        new2 = px * px + py * py + pz * pz
+        xin = x0 * nx + x1 * ny + x2 * nz
+        x0 -= xin * nx
+        x1 -= xin * ny
+        x2 -= xin * nz
+        new2 = x0 * x0 + x1 * x1 + x2 * x2
         scale = math.sqrt(old2 / new2) if new2 > 0.0 else 0.0
-        xi[0] = px * scale
-        xi[1] = py * scale
-        xi[2] = pz * scale
-    xi[0] += vtx * dt
-    xi[1] += vty * dt
-    xi[2] += vtz * dt
+        x0 *= scale
+        x1 *= scale
+        x2 *= scale
+    x0 += vtx * dt
+    x1 += vty * dt
+    x2 += vtz * dt
     k_t = mindlin_stiffness(g_star, r_star, alpha)
     eta_t = tangential_damping(alpha, g_star, r_star, m_star, c_t)
-    ftx = -k_t * xi[0] - eta_t * vtx
-    fty = -k_t * xi[1] - eta_t * vty
-    ftz = -k_t * xi[2] - eta_t * vtz
+    ftx = -k_t * x0 - eta_t * vtx
+    fty = -k_t * x1 - eta_t * vty
+    ftz = -k_t * x2 - eta_t * vtz
     ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
     s = coulomb_scale(ft, mu, f_el)
     if s < 1.0:  # sliding: the spring carries exactly the Coulomb force
         ftx *= s
         fty *= s
         ftz *= s
-        xi[0] = -ftx / k_t
-        xi[1] = -fty / k_t
-        xi[2] = -ftz / k_t
+        x0 = -ftx / k_t
+        x1 = -fty / k_t
+        x2 = -ftz / k_t
+    hist[row, 0] = x0
+    hist[row, 1] = x1
+    hist[row, 2] = x2
     return f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz, ftx, fty, ftz
 
 
@@ -92,9 +99,10 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
         sum_r = ra + rb
         d2 = dx * dx + dy * dy + dz * dz
         if d2 >= sum_r * sum_r:
-            hist[p, 0] = 0.0
-            hist[p, 1] = 0.0
-            hist[p, 2] = 0.0
+            if hist[p, 0] != 0.0 or hist[p, 1] != 0.0 or hist[p, 2] != 0.0:
+                hist[p, 0] = 0.0
+                hist[p, 1] = 0.0
+                hist[p, 2] = 0.0
             continue
         dist = math.sqrt(d2)
         alpha = sum_r - dist
@@ -110,7 +118,7 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
         r_star = ra * rb / sum_r
         m_star = mass[a] * mass[b] / (mass[a] + mass[b])
         fx, fy, fz, ftx, fty, ftz = _contact(
-            nx, ny, nz, alpha, vcx, vcy, vcz, hist[p], r_star, m_star, dt, cp
+            nx, ny, nz, alpha, vcx, vcy, vcz, hist, p, r_star, m_star, dt, cp
         )
         f[a, 0] += fx
         f[a, 1] += fy
@@ -137,55 +145,79 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
 
 
 @njit(cache=True)
-def wall_forces(x, v, w, radius, mass, wall_hist, walls, lo, hi, f, tq, cp, dt):
-    """Add the forces of the active plane walls (walls[k] for k in WALL_NAMES order).
+def _wall(i, k, alpha, nx, ny, nz, x, v, w, radius, mass, wall_hist, f, tq, cp, dt):
+    """Add the force of wall k (overlap alpha, inward normal n) on particle i."""
+    r = radius[i]
+    sx = r * w[i, 0]
+    sy = r * w[i, 1]
+    sz = r * w[i, 2]
+    vcx = v[i, 0] + ny * sz - nz * sy
+    vcy = v[i, 1] + nz * sx - nx * sz
+    vcz = v[i, 2] + nx * sy - ny * sx
+    fx, fy, fz, ftx, fty, ftz = _contact(
+        nx, ny, nz, alpha, vcx, vcy, vcz, wall_hist, 6 * i + k, r, mass[i], dt, cp
+    )
+    f[i, 0] += fx
+    f[i, 1] += fy
+    f[i, 2] += fz
+    tq[i, 0] -= r * (ny * ftz - nz * fty)
+    tq[i, 1] -= r * (nz * ftx - nx * ftz)
+    tq[i, 2] -= r * (nx * fty - ny * ftx)
+
+
+@njit(cache=True)
+def wall_candidates(x, radius, walls, lo, hi, skin):
+    """The (particle, wall) pairs closer than R + skin: the Verlet list of the walls.
+
+    Built with the pair list; a particle that touched a wall in the last step is always in it, so
+    springs outside the list are zero and only the list is visited each step.
+    """
+    out = np.empty((x.shape[0] * 6, 2), dtype=np.int32)
+    m = 0
+    for i in range(x.shape[0]):
+        reach = radius[i] + skin
+        for k in range(6):
+            if not walls[k]:
+                continue
+            axis = k >> 1
+            gap = hi[axis] - x[i, axis] if k & 1 else x[i, axis] - lo[axis]
+            if gap < reach:
+                out[m, 0] = i
+                out[m, 1] = k
+                m += 1
+    return out[:m].copy()
+
+
+@njit(cache=True)
+def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt):
+    """Add the forces of the plane walls on the candidates of `wall_list` (wall k in WALL_NAMES order).
 
     A wall is a flat body of the particles' material with infinite mass and radius: R* = R, m* = m.
+    wall_hist is (n * 6, 3): the spring of particle i against wall k in row 6 i + k.
     Returns (largest overlap / diameter, its particle, contacts).
     """
     worst = 0.0
     who = -1
     contacts = 0
-    for i in range(x.shape[0]):
+    for c in range(wall_list.shape[0]):
+        i = wall_list[c, 0]
+        k = wall_list[c, 1]
         r = radius[i]
-        for k in range(6):
-            if not walls[k]:
-                continue
-            axis = k // 2
-            if k % 2 == 0:
-                gap = x[i, axis] - lo[axis]
-                sign = 1.0
-            else:
-                gap = hi[axis] - x[i, axis]
-                sign = -1.0
-            h = wall_hist[i, k]
-            if gap >= r:
-                h[0] = 0.0
-                h[1] = 0.0
-                h[2] = 0.0
-                continue
-            alpha = r - gap
-            nx = sign if axis == 0 else 0.0
-            ny = sign if axis == 1 else 0.0
-            nz = sign if axis == 2 else 0.0
-            sx = r * w[i, 0]
-            sy = r * w[i, 1]
-            sz = r * w[i, 2]
-            vcx = v[i, 0] + ny * sz - nz * sy
-            vcy = v[i, 1] + nz * sx - nx * sz
-            vcz = v[i, 2] + nx * sy - ny * sx
-            fx, fy, fz, ftx, fty, ftz = _contact(
-                nx, ny, nz, alpha, vcx, vcy, vcz, h, r, mass[i], dt, cp
-            )
-            f[i, 0] += fx
-            f[i, 1] += fy
-            f[i, 2] += fz
-            tq[i, 0] -= r * (ny * ftz - nz * fty)
-            tq[i, 1] -= r * (nz * ftx - nx * ftz)
-            tq[i, 2] -= r * (nx * fty - ny * ftx)
-            ratio = alpha / (2.0 * r)
-            if ratio > worst:
-                worst = ratio
-                who = i
-            contacts += 1
+        axis = k >> 1
+        gap = hi[axis] - x[i, axis] if k & 1 else x[i, axis] - lo[axis]
+        row = 6 * i + k
+        if gap >= r:
+            wall_hist[row, 0] = 0.0
+            wall_hist[row, 1] = 0.0
+            wall_hist[row, 2] = 0.0
+            continue
+        sign = -1.0 if k & 1 else 1.0
+        alpha = r - gap
+        _wall(i, k, alpha, sign if axis == 0 else 0.0, sign if axis == 1 else 0.0,
+              sign if axis == 2 else 0.0, x, v, w, radius, mass, wall_hist, f, tq, cp, dt)
+        ratio = alpha / (2.0 * r)
+        if ratio > worst:
+            worst = ratio
+            who = i
+        contacts += 1
     return worst, who, contacts

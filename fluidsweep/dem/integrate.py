@@ -8,10 +8,9 @@ kick. Forces use the half-step velocities (as LAMMPS/LIGGGHTS nve/sphere do).
 import numpy as np
 from numba import njit
 
-from fluidsweep.dem.forces import pair_forces, wall_forces
+from fluidsweep.dem.forces import pair_forces, wall_candidates, wall_forces
 from fluidsweep.dem.neighbors import (
     carry_history,
-    max_displacement_sq,
     search_brute,
     search_nbs,
     search_sort,
@@ -34,15 +33,30 @@ def kick(v, w, f, tq, inv_mass, inv_inertia, half_dt):
 
 
 @njit(cache=True)
-def drift(x, v, lo, hi, dt):
-    """x += dt v; returns the first particle whose centre left the box (or is NaN), else -1."""
+def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_build):
+    """Half kick then drift, in one pass: v += dt/2 F/m, w += dt/2 T/I, x += dt v.
+
+    Returns (the first particle whose centre left the box or is not finite, else -1; the largest
+    squared displacement since the last list build).
+    """
     bad = -1
+    worst = 0.0
     for i in range(x.shape[0]):
+        a = half_dt * inv_mass[i]
+        b = half_dt * inv_inertia[i]
+        d2 = 0.0
         for k in range(3):
+            v[i, k] += a * f[i, k]
+            w[i, k] += b * tq[i, k]
             x[i, k] += dt * v[i, k]
+            d = x[i, k] - x_build[i, k]
+            d2 += d * d
+        if d2 > worst:
+            worst = d2
+        for k in range(3):
             if not (lo[k] <= x[i, k] <= hi[k]) and bad < 0:
                 bad = i
-    return bad
+    return bad, worst
 
 
 @njit(cache=True)
@@ -56,7 +70,7 @@ def search_code(code, x, radius, ids, skin, lo, hi):
 
 @njit(cache=True)
 def compute_forces(
-    x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, walls, lo, hi, gravity, cp, dt
+    x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, dt
 ):
     """Gravity plus contact forces at the current state.
 
@@ -67,7 +81,7 @@ def compute_forces(
             tq[i, k] = 0.0
     worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt)
     worst_w, who_w, n_w = wall_forces(
-        x, v, w, radius, mass, wall_hist, walls, lo, hi, f, tq, cp, dt
+        x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt
     )
     if worst_w > worst_p:
         return worst_w, who_w, n_p + n_w
@@ -90,6 +104,7 @@ def advance(
     wall_hist,
     pairs,
     hist,
+    wall_list,
     x_build,
     walls,
     lo,
@@ -104,7 +119,7 @@ def advance(
 ):
     """Run up to nsteps velocity-Verlet steps; stops early at the first failure.
 
-    Returns (pairs, hist, steps done, rebuilds, worst overlap ratio, contacts, status, particle).
+    Returns (pairs, hist, wall_list, steps done, rebuilds, worst overlap ratio, contacts, status, particle).
     """
     half = 0.5 * dt
     trigger = (0.5 * skin) ** 2
@@ -112,26 +127,26 @@ def advance(
     worst_run = 0.0
     contacts = 0
     for step in range(nsteps):
-        kick(v, w, f, tq, inv_mass, inv_inertia, half)
-        bad = drift(x, v, lo, hi, dt)
+        bad, moved2 = kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half, dt, lo, hi, x_build)
         if bad >= 0:
             status = NOT_FINITE if not np.isfinite(x[bad]).all() else LEFT_BOX
-            return pairs, hist, step + 1, rebuilds, worst_run, contacts, status, bad
-        if max_displacement_sq(x, x_build) > trigger:
+            return pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, status, bad
+        if moved2 > trigger:
             new_pairs = search_code(code, x, radius, ids, skin, lo, hi)
             hist = carry_history(pairs, hist, new_pairs, ids, n_ids)
             pairs = new_pairs
+            wall_list = wall_candidates(x, radius, walls, lo, hi, skin)
             x_build[:] = x
             rebuilds += 1
         worst, who, contacts = compute_forces(
-            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, walls, lo, hi, gravity, cp, dt
+            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, dt
         )
         kick(v, w, f, tq, inv_mass, inv_inertia, half)
         if worst > worst_run:
             worst_run = worst
         if worst > overlap_limit:
-            return pairs, hist, step + 1, rebuilds, worst_run, contacts, OVERLAP, who
-    return pairs, hist, nsteps, rebuilds, worst_run, contacts, OK, -1
+            return pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, OVERLAP, who
+    return pairs, hist, wall_list, nsteps, rebuilds, worst_run, contacts, OK, -1
 
 
 @njit(cache=True)

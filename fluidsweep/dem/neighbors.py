@@ -201,22 +201,6 @@ def carry_history(old_pairs, old_hist, new_pairs, ids, n_ids):
     return new_hist
 
 
-@njit(cache=True)
-def max_displacement_sq(x, x_ref):
-    """Largest squared displacement since the last build; NaN if any position is not finite."""
-    worst = 0.0
-    for i in range(x.shape[0]):
-        dx = x[i, 0] - x_ref[i, 0]
-        dy = x[i, 1] - x_ref[i, 1]
-        dz = x[i, 2] - x_ref[i, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        if not d2 <= worst:  # also catches NaN
-            if d2 != d2:
-                return d2
-            worst = d2
-    return worst
-
-
 def search(method, x, radius, ids, skin, lo, hi):
     """Dispatch to one of SEARCHES by name."""
     if method == "nbs":
