@@ -278,6 +278,8 @@ def run(
         summary["wall_time_s"] = carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0
         if sim is not None:
             summary.update(_describe(sim))
+            seen = [sim.max_overlap, carried.get("max_overlap_ratio", 0.0)]
+            summary.setdefault("max_overlap_ratio", max(seen + [r["max_overlap_ratio"] for r in rows]))
         if rows:
             rd.write_timeseries(rows)
         rd.write_summary(summary)

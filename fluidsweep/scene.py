@@ -13,9 +13,11 @@ import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 
@@ -56,10 +58,12 @@ def _choice(*options):
 
 def _vectors(v):
     if not isinstance(v, list) or not all(
-        isinstance(r, list) and len(r) == 3 and all(isinstance(c, int | float) for c in r)
+        isinstance(r, list)
+        and len(r) == 3
+        and all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c) for c in r)
         for r in v
     ):
-        return "must be a list of [x, y, z] triples of numbers"
+        return "must be a list of [x, y, z] triples of finite numbers"
     return None
 
 
@@ -250,6 +254,33 @@ def _check_positions(pos, radius, d) -> None:
             )
 
 
+def _plain(value, where: str = ""):
+    """A deep copy of TOML data; TOML's dates and times are not scene values."""
+    if isinstance(value, dict):
+        return {k: _plain(v, f"{where}.{k}" if where else k) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, str | int | float | bool):
+        return value
+    raise SceneError(f"{where} = {value!r}: not a scene value; write a number, a string or true/false")
+
+
+def _freeze(value):
+    if isinstance(value, dict):
+        return MappingProxyType({k: _freeze(v) for k, v in value.items()})
+    if isinstance(value, list):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(value):
+    if isinstance(value, Mapping):
+        return {k: _thaw(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    return value
+
+
 def _merge_override(data: dict, dotted: str, value) -> None:
     table, _, key = dotted.partition(".")
     if not key:
@@ -309,10 +340,10 @@ class Scene:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], overrides: dict[str, Any] | None = None) -> Scene:
-        merged = json.loads(json.dumps(data))  # a deep copy that also rejects non-data values
+        merged = _plain(data)
         for dotted, value in (overrides or {}).items():
             _merge_override(merged, dotted, value)
-        return cls(resolve(merged))
+        return cls(_freeze(resolve(merged)))
 
     @classmethod
     def from_toml(cls, source: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
@@ -336,19 +367,20 @@ class Scene:
         return ("dem",) if self.data["particles"]["count"] > 0 else ()
 
     def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(self.data))
+        return _thaw(self.data)
 
     def hash(self) -> str:
         """SHA-256 of the canonical JSON of the resolved scene (its identity in studies)."""
-        text = json.dumps(self.data, sort_keys=True, separators=(",", ":"))
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def to_toml(self) -> str:
         """The resolved scene as TOML; loading it gives the same scene (and the same hash)."""
-        lines = [f"name = {_toml_value(self.data['name'])}"]
+        data = self.to_dict()
+        lines = [f"name = {_toml_value(data['name'])}"]
         for table in SCHEMA:
             lines.append(f"\n[{table}]")
-            for key, value in self.data[table].items():
+            for key, value in data[table].items():
                 if value is not None:
                     lines.append(f"{key} = {_toml_value(value)}")
         return "\n".join(lines) + "\n"

@@ -92,7 +92,7 @@ class SnapshotWriter:
                 for name in ("velocity", "angular_velocity")
             )
             steps.append(
-                f'<Grid Name="particles" GridType="Uniform"><Time Value="{t!r}"/>'
+                f'<Grid Name="particles" GridType="Uniform"><Time Value="{float(t)!r}"/>'
                 f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>'
                 f'<Geometry GeometryType="XYZ">{hyper("position")}</Geometry>'
                 f"{scalars}{vectors}</Grid>"
