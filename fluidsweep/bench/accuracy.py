@@ -38,10 +38,12 @@ DT_SAFETY = (0.05, 0.1, 0.2, 0.5)  # swept at the softest stiffness
 STIFFNESS = (1.0, 1e-1, 1e-2, 1e-3)  # swept at STIFFNESS_DT_SAFETY
 STIFFNESS_DT_SAFETY = 0.2
 BOUNCE_EXTRA_DT_SAFETY = (1.0,)  # restitution only, beyond the grid: where 1 % accuracy is lost
-IMPACT_SPEED = 1.0  # m/s: the speed the auto dt is sized for in these scenes (engine.choose_time_step)
+# m/s: the speed the auto dt is sized for in both scenes (engine.choose_time_step: the bed's free
+# fall over its 2 x 20 mm height is slower), so the bounce and the bed step alike
+IMPACT_SPEED = 1.0
 MATERIAL_KEYS = ("radius", "density", "youngs_modulus", "poisson_ratio", "friction", "restitution")
 
-FULL = {"particles": 200, "width": 0.020, "settle_time": 0.1, "seeds": 4, "phases": 8}
+FULL = {"particles": 200, "width": 0.020, "settle_time": 0.1, "seeds": 6, "phases": 8}
 QUICK = {"particles": 40, "width": 0.006, "settle_time": 0.03, "seeds": 2, "phases": 2}
 QUICK_GRID = {"dt_safety": (0.2, 0.5), "stiffness": (1e-2, 1e-3)}
 
@@ -80,7 +82,7 @@ def bounce(material: dict, stiffness: float, dt_safety: float, phases: int) -> d
     """
     r, v0 = material["radius"], IMPACT_SPEED
     probe = Simulation(_bounce_scene(material, stiffness, dt_safety, 2 * r))
-    dt, m = probe.dt, probe.material
+    dt, m, b = probe.dt, probe.material, probe.dt_info
     t_c = hertz_contact_time(m.mass, r, m.pair_constants()[0], v0)
     e = []
     for k in range(phases):
@@ -96,6 +98,7 @@ def bounce(material: dict, stiffness: float, dt_safety: float, phases: int) -> d
         "stiffness_scale": stiffness,
         "dt_safety": dt_safety,
         "dt_s": dt,
+        "dt_bound": "Rayleigh" if b["rayleigh_time"] <= b["stability_bound"] else "Hertz",
         "steps_per_contact": t_c / dt,
         "e_scene": m.restitution,
         "e_measured": float(np.mean(e)),
@@ -197,6 +200,7 @@ MAIN_COLUMNS = {
     "stiffness_scale": "stiffness_scale",
     "dt_safety": "dt_safety",
     "dt_s": "dt (s)",
+    "dt_bound": "dt set by",
     "steps_per_contact": "steps/contact",
     "e_err_mean_pct": "e err mean (%)",
     "e_err_worst_pct": "e err worst (%)",
@@ -210,10 +214,12 @@ MAIN_COLUMNS = {
     "cost_vs_ref": "cost vs ref",
     "status": "status",
 }
+BOUNCE_KEYS = ("dt_bound", "steps_per_contact", "e_err_mean_pct", "e_err_worst_pct")  # into bed rows
 BOUNCE_COLUMNS = {
     "stiffness_scale": "stiffness_scale",
     "dt_safety": "dt_safety",
     "dt_s": "dt (s)",
+    "dt_bound": "dt set by",
     "steps_per_contact": "steps/contact",
     "e_measured": "e measured (mean)",
     "e_err_mean_pct": "e err mean (%)",
@@ -238,12 +244,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _compare(beds: list[dict], bounces: dict) -> tuple[list[dict], dict]:
     """The table rows: each bed with its bounce, and its differences from the reference bed."""
     ok = [b for b in beds if b["status"] == "ok"]
+    if not ok:
+        raise RuntimeError("every bed failed: " + "; ".join(b["status"] for b in beds))
     ref = min(ok, key=lambda b: (-b["stiffness_scale"], b["dt_safety"]))
     rows = []
     for b in beds:
         s = b["stiffness_scale"]
         hit = bounces[s, b["dt_safety"]]
-        row = dict(b, **{k: hit[k] for k in ("steps_per_contact", "e_err_mean_pct", "e_err_worst_pct")})
+        if not math.isclose(hit["dt_s"], b["dt_s"], rel_tol=1e-12):
+            raise RuntimeError(f"bed and bounce time steps differ at {s:g}, {b['dt_safety']:g}")
+        row = dict(b, **{k: hit[k] for k in BOUNCE_KEYS})
         if b["status"] == "ok":
             row["phi_diff"] = b["packing_fraction"] - ref["packing_fraction"]
             row["overlap_expected"] = ref["overlap_rest"] * (s / ref["stiffness_scale"]) ** (-2.0 / 3.0)
@@ -252,13 +262,13 @@ def _compare(beds: list[dict], bounces: dict) -> tuple[list[dict], dict]:
     return rows, ref
 
 
-def overlap_exponent(beds: list[dict], dt_safety: float) -> float:
-    """Least-squares slope of log(overlap at rest) against log(stiffness_scale) at one dt_safety."""
+def overlap_exponent(beds: list[dict], dt_safety: float, key: str) -> float:
+    """Least-squares slope of log(beds[key]) against log(stiffness_scale) at one dt_safety."""
     sweep = [b for b in beds if b["status"] == "ok" and b["dt_safety"] == dt_safety]
     if len({b["stiffness_scale"] for b in sweep}) < 2:
         return math.nan
     s = np.log([b["stiffness_scale"] for b in sweep])
-    return float(np.polyfit(s, np.log([b["overlap_rest"] for b in sweep]), 1)[0])
+    return float(np.polyfit(s, np.log([b[key] for b in sweep]), 1)[0])
 
 
 def spread(same: list[dict]) -> tuple[float, float]:
@@ -301,7 +311,8 @@ def main(args: argparse.Namespace) -> int:
         "case": (soft, dts_ref),
         "seeds": len(same),
         "sd": spread(same),
-        "exponent": overlap_exponent(beds, dts_ref),
+        "exponent_rest": overlap_exponent(beds, dts_ref, "overlap_rest"),
+        "exponent_run": overlap_exponent(beds, dts_ref, "overlap_run_max"),
         "dt_safety": dts_ref,
     }
     text = report(rows, list(bounces.values()), ref, cfg, noise, time.perf_counter() - wall0)
@@ -314,6 +325,45 @@ def main(args: argparse.Namespace) -> int:
     print(text)
     print(f"results in {out}")
     return 0
+
+
+def restitution_verdict(bounces: list[dict], limit_pct: float = 1.0) -> str:
+    """The largest dt_safety whose worst restitution error stays below limit_pct, per stiffness."""
+    parts = []
+    for s in sorted({b["stiffness_scale"] for b in bounces}, reverse=True):
+        mine = sorted((b for b in bounces if b["stiffness_scale"] == s), key=lambda b: b["dt_safety"])
+        fine = None
+        for b in mine:
+            if b["e_err_worst_pct"] >= limit_pct:
+                break
+            fine = b
+        parts.append(
+            f"stiffness_scale {s:g}: dt_safety <= {fine['dt_safety']:g} "
+            f"({fine['steps_per_contact']:.3g} steps/contact)"
+            if fine
+            else f"stiffness_scale {s:g}: none tested"
+        )
+    return (
+        f"Worst restitution error below {limit_pct:g} % for every dt_safety tested up to: "
+        + "; ".join(parts)
+        + "."
+    )
+
+
+def softening_verdict(bounces: list[dict]) -> str:
+    """How much softening moves the measured e at equal dt_safety: stiffest against softest."""
+    by = {(b["stiffness_scale"], b["dt_safety"]): b for b in bounces}
+    hi, lo = max(k[0] for k in by), min(k[0] for k in by)
+    parts = [
+        f"{d:g}: {100 * (by[hi, d]['e_measured'] - by[lo, d]['e_measured']) / by[lo, d]['e_scene']:+.3g} %"
+        for d in sorted({k[1] for k in by})
+    ]
+    return (
+        f"Softening, e(stiffness_scale {hi:g}) - e({lo:g}) in % of e, by dt_safety: "
+        + "; ".join(parts)
+        + ". Tsuji e does not depend on E; what differs is the steps per contact where the Rayleigh "
+        "bound sets dt, and where the Hertz bound sets it the bounce is the same problem rescaled."
+    )
 
 
 def report(rows: list[dict], bounces: list[dict], ref: dict, cfg: dict, noise: dict, total: float) -> str:
@@ -335,13 +385,18 @@ def report(rows: list[dict], bounces: list[dict], ref: dict, cfg: dict, noise: d
             f"Noise floor of a pour ({noise['seeds']} lattice seeds at stiffness_scale {soft:g}, "
             f"dt_safety {dts:g}): sd(phi) = {_fmt(phi_sd)}, sd(overlap at rest) / mean = "
             f"{_fmt(ov_sd)}. Differences from the reference below about twice these are noise.",
-            f"Overlap at rest against stiffness_scale at dt_safety {noise['dt_safety']:g}: fitted "
-            f"exponent {_fmt(noise['exponent'])} (Hertz under a fixed load: -2/3 = -0.667).",
+            f"Overlap against stiffness_scale at dt_safety {noise['dt_safety']:g}, fitted power: "
+            f"at rest {_fmt(noise['exponent_rest'])} (Hertz under a fixed load: -2/3 = -0.667); "
+            f"largest in the run {_fmt(noise['exponent_run'])} (Hertz impact at a fixed speed, "
+            "a_max ~ (m v^2 / k_n)^(2/5): -0.4).",
             "",
             f"## Restitution: one sphere onto the floor at {IMPACT_SPEED:g} m/s, gravity off, "
             f"{cfg['phases']} contact-onset phases per case",
             "",
             markdown(bounces, BOUNCE_COLUMNS),
+            "",
+            restitution_verdict(bounces),
+            softening_verdict(bounces),
             "",
             "## Columns",
             "- dt: the auto time step, dt_safety x min(Rayleigh time, Hertz contact time at 1 m/s / 5).",
