@@ -180,3 +180,29 @@ def lattice_positions_csv(path) -> np.ndarray:
     a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     a = a[np.argsort(a[:, 0], kind="stable")]
     return np.ascontiguousarray(a[:, [1, 3, 2]])
+
+
+def write_data(path, positions, radius: float, density: float, box) -> Path:
+    """Write fluidsweep positions (N, 3) as a LIGGGHTS granular data file, the inverse of
+    `lattice_positions_csv`: LIGGGHTS (x, y, z) = fluidsweep (x, z, y); box = fluidsweep (W, H, T)."""
+    path = Path(path)
+    x = np.asarray(positions, dtype=float)
+    width, height, thickness = box
+    lines = [
+        f"LIGGGHTS data: {len(x)} spheres R={radius} rho={density}, written by fluidsweep",
+        "",
+        f"{len(x)} atoms",
+        "1 atom types",
+        "",
+        f"0.0 {width:.10g} xlo xhi",
+        f"0.0 {thickness:.10g} ylo yhi",
+        f"0.0 {height:.10g} zlo zhi",
+        "",
+        "Atoms",
+        "",
+    ]
+    d = 2.0 * radius
+    lines += [f"{i} 1 {d:.10g} {density:.10g} {p[0]:.17g} {p[2]:.17g} {p[1]:.17g}"
+              for i, p in enumerate(x, 1)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
