@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from fluidsweep.analysis.bed import packing_fraction
+from fluidsweep.bench.tables import fmt, markdown, write_csv
 from fluidsweep.engine import RunFailed, Simulation
 from fluidsweep.materials import hertz_contact_time
 from fluidsweep.scene import Scene
@@ -171,29 +172,6 @@ def warm_up(material: dict) -> None:
     bounce(material, 1e-3, 0.5, 1)
     sim = Simulation(bed_scene(material, 1e-3, 0.5, 12, 0.004, 1e-3, 0))
     sim.advance(200)
-
-
-def _fmt(v) -> str:
-    if isinstance(v, str):
-        return v
-    if isinstance(v, int | np.integer):
-        return str(v)
-    if v is None or not math.isfinite(v):
-        return "-"
-    return f"{v:.4g}"
-
-
-def markdown(rows: list[dict], columns: dict[str, str]) -> str:
-    """A markdown table of `rows` with the given {key: header} columns."""
-    lines = ["| " + " | ".join(columns.values()) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(_fmt(r.get(k)) for k in columns) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    import pandas as pd
-
-    pd.DataFrame(rows).to_csv(path, index=False)
 
 
 MAIN_COLUMNS = {
@@ -383,11 +361,11 @@ def report(rows: list[dict], bounces: list[dict], ref: dict, cfg: dict, noise: d
             markdown(rows, MAIN_COLUMNS),
             "",
             f"Noise floor of a pour ({noise['seeds']} lattice seeds at stiffness_scale {soft:g}, "
-            f"dt_safety {dts:g}): sd(phi) = {_fmt(phi_sd)}, sd(overlap at rest) / mean = "
-            f"{_fmt(ov_sd)}. Differences from the reference below about twice these are noise.",
+            f"dt_safety {dts:g}): sd(phi) = {fmt(phi_sd)}, sd(overlap at rest) / mean = "
+            f"{fmt(ov_sd)}. Differences from the reference below about twice these are noise.",
             f"Overlap against stiffness_scale at dt_safety {noise['dt_safety']:g}, fitted power: "
-            f"at rest {_fmt(noise['exponent_rest'])} (Hertz under a fixed load: -2/3 = -0.667); "
-            f"largest in the run {_fmt(noise['exponent_run'])} (Hertz impact at a fixed speed, "
+            f"at rest {fmt(noise['exponent_rest'])} (Hertz under a fixed load: -2/3 = -0.667); "
+            f"largest in the run {fmt(noise['exponent_run'])} (Hertz impact at a fixed speed, "
             "a_max ~ (m v^2 / k_n)^(2/5): -0.4).",
             "",
             f"## Restitution: one sphere onto the floor at {IMPACT_SPEED:g} m/s, gravity off, "

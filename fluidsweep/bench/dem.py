@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fluidsweep.bench import liggghts
+from fluidsweep.bench.tables import markdown, write_csv
 from fluidsweep.dem.state import DemState
 from fluidsweep.engine import Simulation
 from fluidsweep.materials import Material, rayleigh_time, shear_modulus
@@ -134,9 +135,16 @@ def run_case(case: str, n: int, args, work: Path) -> dict:
     return row
 
 
-def main(args) -> int:
-    import pandas as pd
+COLUMNS = {
+    "case": "case", "n": "N", "youngs_modulus": "E (Pa)", "dt": "dt (s)", "steps": "steps",
+    "fluidsweep_particle_steps_per_s": "fluidsweep particle-steps/s",
+    "fluidsweep_contacts_per_particle": "contacts/particle", "fluidsweep_rebuilds": "list rebuilds",
+    "liggghts_particle_steps_per_s": "LIGGGHTS particle-steps/s",
+    "ratio_fluidsweep_to_liggghts": "fluidsweep / LIGGGHTS",
+}
 
+
+def main(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not args.no_liggghts and not liggghts.find_liggghts():
@@ -148,11 +156,11 @@ def main(args) -> int:
                 row = run_case(case, n, args, Path(tmp))
                 rows.append(row)
                 print(_line(row), flush=True)
-    frame = pd.DataFrame(rows)
-    frame.to_csv(out / "dem.csv", index=False)
+    table = markdown(rows, COLUMNS)
+    write_csv(out / "dem.csv", rows)
     (out / "dem.json").write_text(json.dumps(rows, indent=2) + "\n")
-    print(f"\n{frame.to_markdown(index=False, floatfmt='.4g') if _has_tabulate() else frame}")
-    print(f"written: {out / 'dem.csv'}")
+    (out / "dem.md").write_text(table + "\n")
+    print(f"\n{table}\nwritten: {out / 'dem.csv'}, {out / 'dem.md'}")
     return 0
 
 
@@ -165,11 +173,3 @@ def _line(row: dict) -> str:
         text += (f"; LIGGGHTS {row['liggghts_particle_steps_per_s'] / 1e6:6.2f} M; ratio "
                  f"{row['ratio_fluidsweep_to_liggghts']:.2f}")
     return text
-
-
-def _has_tabulate() -> bool:
-    try:
-        import tabulate  # noqa: F401
-    except ImportError:
-        return False
-    return True
