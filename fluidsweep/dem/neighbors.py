@@ -18,14 +18,21 @@ SEARCHES = ("nbs", "sort", "brute")
 
 
 @njit(cache=True)
-def _append(buf, count, a, b):
-    if count == buf.shape[0]:
-        bigger = np.empty((2 * buf.shape[0] + 16, 2), dtype=buf.dtype)
-        bigger[:count] = buf[:count]
-        buf = bigger
-    buf[count, 0] = a
-    buf[count, 1] = b
-    return buf, count + 1
+def _put(buf, count, ids, i, j):
+    """Store pair (i, j) as row `count`, oriented ids[a] < ids[b], if buf has room; count + 1.
+
+    The searches never reassign buf inside their loops (a loop-carried array costs numba a
+    reference-count update per iteration, 10x the distance test): a pass that overflows returns
+    the full count and its search runs once more into a buffer of that size.
+    """
+    if count < buf.shape[0]:
+        if ids[i] < ids[j]:
+            buf[count, 0] = i
+            buf[count, 1] = j
+        else:
+            buf[count, 0] = j
+            buf[count, 1] = i
+    return count + 1
 
 
 @njit(cache=True)
@@ -38,32 +45,46 @@ def _close(x, radius, skin, i, j):
 
 
 @njit(cache=True)
-def _oriented(ids, i, j):
-    if ids[i] < ids[j]:
-        return i, j
-    return j, i
+def _brute_pass(x, radius, ids, skin, buf):
+    n = x.shape[0]
+    count = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if _close(x, radius, skin, i, j):
+                count = _put(buf, count, ids, i, j)
+    return count
 
 
 @njit(cache=True)
 def search_brute(x, radius, ids, skin):
     """All pairs i < j closer than R_i + R_j + skin: O(N^2), the reference."""
-    n = x.shape[0]
-    buf = np.empty((4 * n + 16, 2), dtype=np.int32)
-    count = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            if _close(x, radius, skin, i, j):
-                a, b = _oriented(ids, i, j)
-                buf, count = _append(buf, count, a, b)
+    buf = np.empty((8 * x.shape[0] + 16, 2), dtype=np.int32)
+    count = _brute_pass(x, radius, ids, skin, buf)
+    if count > buf.shape[0]:
+        buf = np.empty((count, 2), dtype=np.int32)
+        _brute_pass(x, radius, ids, skin, buf)
     return buf[:count].copy()
+
+
+@njit(cache=True)
+def _sort_pass(x, radius, ids, skin, order, sorted_key, reach, buf):
+    n = x.shape[0]
+    count = 0
+    for s in range(n):
+        i = order[s]
+        end = np.searchsorted(sorted_key, sorted_key[s] + reach, side="right")
+        for t in range(s + 1, end):
+            j = order[t]
+            if _close(x, radius, skin, i, j):
+                count = _put(buf, count, ids, i, j)
+    return count
 
 
 @njit(cache=True)
 def search_sort(x, radius, ids, skin):
     """Sort along the longest extent, then binary-search each particle's window: O(N log N + N w)."""
     n = x.shape[0]
-    buf = np.empty((4 * n + 16, 2), dtype=np.int32)
-    count = 0
+    buf = np.empty((8 * n + 16, 2), dtype=np.int32)
     if n == 0:
         return buf[:0].copy()
     axis = 0
@@ -77,23 +98,51 @@ def search_sort(x, radius, ids, skin):
     order = np.argsort(key)
     sorted_key = key[order]
     reach = 2.0 * radius.max() + skin
-    for s in range(n):
-        i = order[s]
-        end = np.searchsorted(sorted_key, sorted_key[s] + reach, side="right")
-        for t in range(s + 1, end):
-            j = order[t]
-            if _close(x, radius, skin, i, j):
-                a, b = _oriented(ids, i, j)
-                buf, count = _append(buf, count, a, b)
+    count = _sort_pass(x, radius, ids, skin, order, sorted_key, reach, buf)
+    if count > buf.shape[0]:
+        buf = np.empty((count, 2), dtype=np.int32)
+        _sort_pass(x, radius, ids, skin, order, sorted_key, reach, buf)
     return buf[:count].copy()
+
+
+@njit(cache=True)
+def _nbs_pass(x, radius, ids, skin, nc, cell, cxyz, start, order, stencil, buf):
+    n = x.shape[0]
+    count = 0
+    s = 0
+    while s < n:  # one occupied cell per pass
+        c = cell[order[s]]
+        e = start[c + 1]
+        i0 = order[s]
+        cx, cy, cz = cxyz[i0, 0], cxyz[i0, 1], cxyz[i0, 2]
+        for p in range(s, e):
+            i = order[p]
+            for q in range(p + 1, e):
+                j = order[q]
+                if _close(x, radius, skin, i, j):
+                    count = _put(buf, count, ids, i, j)
+        for m in range(stencil.shape[0]):
+            ox = cx + stencil[m, 0]
+            oy = cy + stencil[m, 1]
+            oz = cz + stencil[m, 2]
+            if ox < 0 or oy < 0 or oz < 0 or ox >= nc[0] or oy >= nc[1] or oz >= nc[2]:
+                continue
+            d = (oz * nc[1] + oy) * nc[0] + ox
+            for p in range(s, e):
+                i = order[p]
+                for q in range(start[d], start[d + 1]):
+                    j = order[q]
+                    if _close(x, radius, skin, i, j):
+                        count = _put(buf, count, ids, i, j)
+        s = e
+    return count
 
 
 @njit(cache=True)
 def search_nbs(x, radius, ids, skin, lo, hi):
     """Cell decomposition (thesis 3.2): only occupied cells are visited. lo, hi: the box corners."""
     n = x.shape[0]
-    buf = np.empty((4 * n + 16, 2), dtype=np.int32)
-    count = 0
+    buf = np.empty((8 * n + 16, 2), dtype=np.int32)
     if n == 0:
         return buf[:0].copy()
     h = 2.0 * radius.max() + skin
@@ -131,34 +180,10 @@ def search_nbs(x, radius, ids, skin, lo, hi):
                     stencil[m, 1] = dy
                     stencil[m, 2] = dz
                     m += 1
-    s = 0
-    while s < n:  # one occupied cell per pass
-        c = cell[order[s]]
-        e = start[c + 1]
-        i0 = order[s]
-        cx, cy, cz = cxyz[i0, 0], cxyz[i0, 1], cxyz[i0, 2]
-        for p in range(s, e):
-            i = order[p]
-            for q in range(p + 1, e):
-                j = order[q]
-                if _close(x, radius, skin, i, j):
-                    a, b = _oriented(ids, i, j)
-                    buf, count = _append(buf, count, a, b)
-        for m in range(stencil.shape[0]):
-            ox = cx + stencil[m, 0]
-            oy = cy + stencil[m, 1]
-            oz = cz + stencil[m, 2]
-            if ox < 0 or oy < 0 or oz < 0 or ox >= nc[0] or oy >= nc[1] or oz >= nc[2]:
-                continue
-            d = (oz * nc[1] + oy) * nc[0] + ox
-            for p in range(s, e):
-                i = order[p]
-                for q in range(start[d], start[d + 1]):
-                    j = order[q]
-                    if _close(x, radius, skin, i, j):
-                        a, b = _oriented(ids, i, j)
-                        buf, count = _append(buf, count, a, b)
-        s = e
+    count = _nbs_pass(x, radius, ids, skin, nc, cell, cxyz, start, order, stencil, buf)
+    if count > buf.shape[0]:
+        buf = np.empty((count, 2), dtype=np.int32)
+        _nbs_pass(x, radius, ids, skin, nc, cell, cxyz, start, order, stencil, buf)
     return buf[:count].copy()
 
 
