@@ -106,9 +106,10 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
             continue
         dist = math.sqrt(d2)
         alpha = sum_r - dist
-        nx = dx / dist
-        ny = dy / dist
-        nz = dz / dist
+        inv = 1.0 / dist
+        nx = dx * inv
+        ny = dy * inv
+        nz = dz * inv
         sx = ra * w[a, 0] + rb * w[b, 0]
         sy = ra * w[a, 1] + rb * w[b, 1]
         sz = ra * w[a, 2] + rb * w[b, 2]

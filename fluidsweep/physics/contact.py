@@ -35,8 +35,12 @@ def normal_force(alpha, v_n, k_n, m_star, c_n):
 
 @njit(cache=True)
 def mindlin_stiffness(g_star, r_star, alpha):
-    """k_t = 8 G* sqrt(R* alpha) (Mindlin 1949, the Hertz-Mindlin no-slip model; eq 2-8)."""
-    return 8.0 * g_star * math.sqrt(r_star * alpha)
+    """k_t = 8 G* sqrt(R* alpha) (Mindlin 1949, the Hertz-Mindlin no-slip model; eq 2-8).
+
+    Written with sqrt(R*) and sqrt(alpha) as separate factors, which the compiler shares with the
+    normal law once both are inlined into a pair kernel.
+    """
+    return 8.0 * g_star * math.sqrt(r_star) * math.sqrt(alpha)
 
 
 @njit(cache=True)
