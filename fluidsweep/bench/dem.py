@@ -4,9 +4,11 @@ The scene is the anchor's (shared/bench/liggghts): N spheres of 1 mm on the deck
 lattice in a W x 1 mm box 0.2 m tall (W = 30 mm for 2000 spheres, ten times wider for 20000, so
 both beds have the same depth), the six walls, skin 0.1 mm.
 - collapse: E = 66 MPa, dt = 3.3985e-6 s (0.2 of the Rayleigh time), `--steps` steps from the lattice.
-- settled: the collapsed bed settled at 66 MPa, stiffened to 66 GPa in decade steps with strong
-  damping (e = 0.1) so that it stays at rest, then `--settled-steps` steps at E = 66 GPa,
-  e = 0.9 and dt = 0.2 T_R. LIGGGHTS starts from the same settled positions.
+- settled: the collapsed bed settled at 66 MPa, stiffened to 66 GPa in decade steps with
+  overdamped contacts (e = 0.01), each long enough to come back to rest (`settle`; the prepared
+  bed is cached in the output folder), then `--settled-steps` steps at E = 66 GPa, e = 0.9 and
+  dt = 0.2 T_R.
+  LIGGGHTS starts from the same settled positions.
 Both codes run in this one process's session, one after the other on the same machine; the JIT is
 warmed up before fluidsweep's clock starts. Times are wall-clock.
 """
@@ -92,18 +94,30 @@ def lattice(n: int, width: float, work: Path) -> np.ndarray:
     return liggghts.lattice_positions_csv(f"{data}.csv"), data
 
 
-def settle(x0: np.ndarray, n: int, width: float, settle_time: float) -> np.ndarray:
-    """The lattice collapsed and settled at 66 MPa, then stiffened to 66 GPa at rest."""
+# Stiffening stages of the settled bed: (E, simulated time). Each decade releases the elastic energy
+# of the softer contacts; with overdamped contacts (e = 0.01) the bed lifts by well under a tenth of
+# a millimetre instead of being thrown up (as it is at e = 0.1), and is back at rest within the stage.
+STAGES = ((SOFT_E * 10, 0.003), (SOFT_E * 100, 0.003), (STIFF_E, 0.006))
+PREP_RESTITUTION = 0.01
+
+
+def settle(x0: np.ndarray, n: int, width: float, settle_time: float, cache: Path) -> np.ndarray:
+    """The lattice collapsed and settled at 66 MPa, then stiffened to 66 GPa in decades with
+    overdamped contacts (e = 0.01), each stage long enough to come back to rest. Cached in `cache` (.npy): the
+    preparation costs several times the timed run."""
+    if cache.is_file():
+        return np.load(cache)
     state = DemState.new(x0.copy(), np.zeros_like(x0), RADIUS, DENSITY)
-    sim = Simulation(scene_for(n, width, SOFT_E, 0.1, SOFT_DT), state)
+    sim = Simulation(scene_for(n, width, SOFT_E, PREP_RESTITUTION, SOFT_DT), state)
     sim.advance(round(settle_time / SOFT_DT))
     x = sim.state.x
-    for youngs in (SOFT_E * 10, SOFT_E * 100, STIFF_E):
+    for youngs, duration in STAGES:
         dt = 0.2 * rayleigh_time(RADIUS, DENSITY, shear_modulus(youngs, 0.25), 0.25)
         state = DemState.new(x, np.zeros_like(x), RADIUS, DENSITY)
-        sim = Simulation(scene_for(n, width, youngs, 0.1, dt), state)
-        sim.advance(3000)
+        sim = Simulation(scene_for(n, width, youngs, PREP_RESTITUTION, dt), state)
+        sim.advance(round(duration / dt))
         x = sim.state.x
+    np.save(cache, x)
     return x
 
 
@@ -117,7 +131,8 @@ def run_case(case: str, n: int, args, work: Path) -> dict:
         youngs = STIFF_E
         dt = 0.2 * rayleigh_time(RADIUS, DENSITY, shear_modulus(youngs, 0.25), 0.25)
         steps = args.settled_steps
-        x = settle(x0, n, width, args.settle_time)
+        x = settle(x0, n, width, args.settle_time,
+                   Path(args.out) / f"settled_N{n}_{args.settle_time:g}.npy")
         data = work / f"settled_N{n}.data"
         liggghts.write_data(data, x, RADIUS, DENSITY, (width, HEIGHT, THICKNESS))
     scene = scene_for(n, width, youngs, 0.9, dt)
