@@ -32,6 +32,12 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, cp
     """Force on body a of one contact; updates its tangential spring hist[row, 0:3] in place.
 
     Returns (fx, fy, fz, ftx, fty, ftz): total force and its tangential part.
+
+    The Coulomb limit is mu times the total (damped, clipped) normal force, as in LIGGGHTS and MFiX,
+    not its elastic part as PHYSICS.md 4 writes: with the elastic part friction is capped low while
+    damping loads the contact and still acts after the normal force has dropped to zero, so an
+    oblique sliding impact misses the Coulomb impulse mu (1 + e) v_n by 7 % at e = 0.5
+    (tests/test_verification.py::test_oblique_impact_gross_sliding).
     """
     e_star, g_star, c_n, c_t, mu = cp[0], cp[1], cp[2], cp[3], cp[4]
     vn = vcx * nx + vcy * ny + vcz * nz
@@ -39,7 +45,7 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, cp
     vty = vcy - vn * ny
     vtz = vcz - vn * nz
     k_n = hertz_stiffness(e_star, r_star)
-    f_n, f_el = normal_force(alpha, vn, k_n, m_star, c_n)
+    f_n = normal_force(alpha, vn, k_n, m_star, c_n)
     # keep the spring in the current tangent plane at its old length, then stretch it by v_t dt
     x0 = hist[row, 0]
     x1 = hist[row, 1]
@@ -64,7 +70,7 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, cp
     fty = -k_t * x1 - eta_t * vty
     ftz = -k_t * x2 - eta_t * vtz
     ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
-    s = coulomb_scale(ft, mu, f_el)
+    s = coulomb_scale(ft, mu, f_n)
     if s < 1.0:  # sliding: the spring carries exactly the Coulomb force
         ftx *= s
         fty *= s

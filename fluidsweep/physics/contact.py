@@ -17,7 +17,7 @@ def hertz_stiffness(e_star, r_star):
 
 @njit(cache=True)
 def normal_force(alpha, v_n, k_n, m_star, c_n):
-    """Hertz normal force with Tsuji et al. (1992) damping; returns (F_n, F_n_elastic).
+    """Hertz normal force with Tsuji et al. (1992) damping.
 
     F_n = k_n alpha^(3/2) - c sqrt(m* k_n) alpha^(1/4) v_n, with v_n > 0 when the surfaces
     separate. The printed eq 2-3 (eta_n v_n alpha, eta_n = 2 sqrt(m k_n)) has inconsistent units;
@@ -28,9 +28,7 @@ def normal_force(alpha, v_n, k_n, m_star, c_n):
     sqrt_a = math.sqrt(alpha)
     f_el = k_n * alpha * sqrt_a
     f = f_el - c_n * math.sqrt(m_star * k_n) * math.sqrt(sqrt_a) * v_n
-    if f < 0.0:
-        f = 0.0
-    return f, f_el
+    return max(f, 0.0)
 
 
 @njit(cache=True)
