@@ -208,11 +208,10 @@ def _versions() -> dict:
 
 
 class _RunDir:
-    """The files of one run directory and the bookkeeping that goes into them."""
+    """The summary and time-series files of one run directory."""
 
-    def __init__(self, path: Path, scene: Scene):
+    def __init__(self, path: Path):
         self.path = path
-        self.scene = scene
 
     def write_summary(self, summary: dict) -> None:
         write_json(self.path / "summary.json", summary)
@@ -245,7 +244,7 @@ def run(
             scene = Scene.from_toml(scene)
         state, rows, carried = None, [], {}
     out.mkdir(parents=True, exist_ok=True)
-    rd = _RunDir(out, scene)
+    rd = _RunDir(out)
     summary = {
         "status": "running",
         "error": None,
