@@ -23,8 +23,10 @@ import numpy as np
 import pandas as pd
 
 from fluidsweep.analysis.bed import packing_fraction
+from fluidsweep.analysis.mixing import fit_mixing_rate, segregation_intensity
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
+from fluidsweep.dem.neighbors import SEARCHES, search_by_code
 from fluidsweep.dem.state import DemState
 from fluidsweep.io.checkpoint import read_checkpoint, write_checkpoint
 from fluidsweep.io.files import write_json, write_parquet, write_text
@@ -118,7 +120,7 @@ class Simulation:
         self.walls = np.array([True, True, True, True, not self.planar, not self.planar])
         self.cp = self.material.contact_params()
         self.skin = n["neighbor_skin"] * 2.0 * p["radius"]
-        self.search_code = integrate.SEARCH_CODES[n["neighbor_search"]]
+        self.search_code = SEARCHES.index(n["neighbor_search"])
         self.n_ids = int(self.state.ids.max()) + 1 if self.state.n else 1
         self.rebuilds = 0
         self.max_overlap = 0.0
@@ -135,7 +137,7 @@ class Simulation:
     def _prime(self) -> None:
         """Build the lists and the forces at the initial state."""
         s = self.state
-        s.pairs = integrate.search_code(self.search_code, s.x, s.radius, s.ids, self.skin,
+        s.pairs = search_by_code(self.search_code, s.x, s.radius, s.ids, self.skin,
                                         self.lo, self.hi)
         s.hist = np.zeros((len(s.pairs), 3))
         s.x_build[:] = s.x
@@ -300,14 +302,32 @@ def _describe(sim: Simulation) -> dict:
     }
 
 
-def _row(sim: Simulation, phase: str, max_overlap: float) -> dict:
+def _row(sim: Simulation, phase: str, max_overlap: float, coloured: bool) -> dict:
+    """One time-series row; segregation_intensity is NaN until the bed is coloured at gas start."""
+    s = sim.state
     return {
-        "t": sim.state.time,
-        "step": sim.state.step,
+        "t": s.time,
+        "step": s.step,
         "phase": phase,
         "kinetic_energy_j": sim.kinetic_energy(),
         "n_contacts": sim.contacts,
         "max_overlap_ratio": max_overlap,
+        "segregation_intensity": segregation_intensity(s.x, s.color) if coloured else math.nan,
+    }
+
+
+def _mixing_summary(rows: list, settle_steps: int) -> dict:
+    """The mixing-rate fit over the rows from the gas start on (PHYSICS.md 10)."""
+    main = [r for r in rows if r["step"] >= settle_steps]
+    fit = fit_mixing_rate([r["t"] for r in main],
+                          [r.get("segregation_intensity", math.nan) for r in main])
+    return {
+        "mixing_rate_per_s": fit["mixing_rate_per_s"],
+        "mixing_rate_stderr": fit["mixing_rate_stderr"],
+        "segregation_intensity_initial": fit["intensity_initial"],
+        "segregation_intensity_final": fit["intensity_final"],
+        "mixing_fit_status": fit["status"],
+        "mixing_fit_reason": fit["reason"],
     }
 
 
@@ -329,7 +349,7 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
     def output(phase):
         nonlocal worst_run
         worst_run = max(worst_run, sim.max_overlap)
-        rows.append(_row(sim, phase, sim.max_overlap))
+        rows.append(_row(sim, phase, sim.max_overlap, s.step >= settle_steps))
         sim.max_overlap = 0.0
         if snaps is not None:
             snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w)
@@ -379,6 +399,7 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
     }
     if s.n:
         result["packing_fraction"] = packing_fraction(s.x, s.radius, sim.hi)
+    result.update(_mixing_summary(rows, settle_steps))
     return result
 
 

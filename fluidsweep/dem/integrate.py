@@ -9,14 +9,7 @@ import numpy as np
 from numba import njit
 
 from fluidsweep.dem.forces import pair_forces, wall_candidates, wall_forces
-from fluidsweep.dem.neighbors import (
-    carry_history,
-    search_brute,
-    search_nbs,
-    search_sort,
-)
-
-SEARCH_CODES = {"nbs": 0, "sort": 1, "brute": 2}
+from fluidsweep.dem.neighbors import carry_history, search_by_code
 
 # Run status codes returned by `advance`.
 OK, NOT_FINITE, OVERLAP, LEFT_BOX = 0, 1, 2, 3
@@ -60,18 +53,7 @@ def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_bui
 
 
 @njit(cache=True)
-def search_code(code, x, radius, ids, skin, lo, hi):
-    if code == 0:
-        return search_nbs(x, radius, ids, skin, lo, hi)
-    if code == 1:
-        return search_sort(x, radius, ids, skin)
-    return search_brute(x, radius, ids, skin)
-
-
-@njit(cache=True)
-def compute_forces(
-    x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, dt
-):
+def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, dt):
     """Gravity plus contact forces at the current state.
 
     Returns (worst overlap ratio, its particle, contacts)."""
@@ -80,9 +62,7 @@ def compute_forces(
             f[i, k] = mass[i] * gravity[k]
             tq[i, k] = 0.0
     worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt)
-    worst_w, who_w, n_w = wall_forces(
-        x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt
-    )
+    worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt)
     if worst_w > worst_p:
         return worst_w, who_w, n_p + n_w
     return worst_p, who_p, n_p + n_w
@@ -132,7 +112,7 @@ def advance(
             status = NOT_FINITE if not np.isfinite(x[bad]).all() else LEFT_BOX
             return pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, status, bad
         if moved2 > trigger:
-            new_pairs = search_code(code, x, radius, ids, skin, lo, hi)
+            new_pairs = search_by_code(code, x, radius, ids, skin, lo, hi)
             hist = carry_history(pairs, hist, new_pairs, ids, n_ids)
             pairs = new_pairs
             wall_list = wall_candidates(x, radius, walls, lo, hi, skin)

@@ -14,7 +14,7 @@ orientation whatever the search or the rank: its history is keyed by the two glo
 import numpy as np
 from numba import njit
 
-SEARCHES = ("nbs", "sort", "brute")
+SEARCHES = ("nbs", "sort", "brute")  # numerics.neighbor_search; the index is its code
 
 
 @njit(cache=True)
@@ -226,12 +226,18 @@ def carry_history(old_pairs, old_hist, new_pairs, ids, n_ids):
     return new_hist
 
 
-def search(method, x, radius, ids, skin, lo, hi):
-    """Dispatch to one of SEARCHES by name."""
-    if method == "nbs":
+@njit(cache=True)
+def search_by_code(code, x, radius, ids, skin, lo, hi):
+    """The search SEARCHES[code], for compiled callers."""
+    if code == 0:
         return search_nbs(x, radius, ids, skin, lo, hi)
-    if method == "sort":
+    if code == 1:
         return search_sort(x, radius, ids, skin)
-    if method == "brute":
-        return search_brute(x, radius, ids, skin)
-    raise ValueError(f"unknown neighbour search {method!r}; choose one of {SEARCHES}")
+    return search_brute(x, radius, ids, skin)
+
+
+def search(method, x, radius, ids, skin, lo, hi):
+    """The search named `method`, one of SEARCHES."""
+    if method not in SEARCHES:
+        raise ValueError(f"unknown neighbour search {method!r}; choose one of {SEARCHES}")
+    return search_by_code(SEARCHES.index(method), x, radius, ids, skin, lo, hi)
