@@ -2,8 +2,9 @@
 
 numba's `cache=True` keys each cached function on its own source file only: a kernel in an
 unchanged file that calls a law from an edited file keeps running the old law. fluidsweep therefore
-points numba at a cache folder named after a hash of all its own sources, so any edit (or upgrade)
-starts a clean cache. A NUMBA_CACHE_DIR set by the user is left alone.
+points numba at a cache folder named after a hash of all its compiled sources (the modules that
+use njit), so any edit to one of them, or an upgrade, starts a clean cache. A NUMBA_CACHE_DIR set
+by the user is left alone.
 """
 
 from __future__ import annotations
@@ -15,11 +16,14 @@ from pathlib import Path
 
 
 def source_hash() -> str:
+    """Hash of the package's compiled sources: every module that mentions njit."""
     root = Path(__file__).resolve().parent
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
-        h.update(path.relative_to(root).as_posix().encode())
-        h.update(path.read_bytes())
+        text = path.read_bytes()
+        if b"njit" in text and path.name != "_jitcache.py":
+            h.update(path.relative_to(root).as_posix().encode())
+            h.update(text)
     return h.hexdigest()[:16]
 
 

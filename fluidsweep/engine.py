@@ -133,6 +133,7 @@ class Simulation:
         else:  # resumed: the wall list is a function of the positions at the last build
             self.wall_list = forces.wall_candidates(s.x_build, s.radius, self.walls, self.lo,
                                                     self.hi, self.skin)
+        self.advance(0)  # compiles the step here, so that no timing of steps includes the JIT
 
     def _prime(self) -> None:
         """Build the lists and the forces at the initial state."""
@@ -151,7 +152,7 @@ class Simulation:
     def advance(self, nsteps: int) -> None:
         """Advance by nsteps DEM steps; raise RunFailed if the state becomes unphysical."""
         s = self.state
-        if s.n == 0 or nsteps == 0:
+        if s.n == 0:
             s.step += nsteps
             s.time = s.step * self.dt
             return
@@ -164,7 +165,8 @@ class Simulation:
         s.step += done
         s.time = s.step * self.dt
         self.rebuilds += rebuilds
-        self.contacts = contacts
+        if done:
+            self.contacts = contacts
         self.max_overlap = max(self.max_overlap, worst)
         if status != integrate.OK:
             raise RunFailed(self._failure(status, bad, worst))
