@@ -69,6 +69,26 @@ def _cmd_bench(args) -> int:
     return mod.main(parser.parse_args(args.options))
 
 
+def _cmd_numbers(args) -> int:
+    import json
+
+    from fluidsweep.numbers import characterise, format_table
+
+    result = characterise(
+        args.radius,
+        args.density,
+        args.surface_tension,
+        args.velocity,
+        args.voidage,
+        gas_density=args.gas_density,
+        gas_viscosity=args.gas_viscosity,
+        bed_height=args.bed_height,
+        gravity=args.gravity,
+    )
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fluidsweep", description="CFD-DEM of wet and dry gas-fluidised beds."
@@ -96,6 +116,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_run)
+
+    from fluidsweep import numbers
+
+    n = sub.add_parser(
+        "numbers",
+        help="characterisation numbers of one case",
+        description="Bo_g, Co, Ca_g (eqs 4-4, 4-6, 4-8), the cohesion verdict and u_mf "
+        "(Wen & Yu, Ergun) for one case (PHYSICS.md section 9). SI units.",
+    )
+    n.add_argument("--radius", type=float, required=True, help="particle radius R [m]")
+    n.add_argument("--density", type=float, required=True, help="particle density rho_s [kg/m3]")
+    n.add_argument("--surface-tension", type=float, required=True, help="gamma [N/m]; 0 is dry")
+    n.add_argument("--velocity", type=float, required=True, help="slip velocity u - v_p, taken as U [m/s]")
+    n.add_argument(
+        "--voidage", type=float, default=numbers.DEFAULT_VOIDAGE, help="eps (default 0.4; PHYSICS.md 9)"
+    )
+    n.add_argument("--gas-density", type=float, default=numbers.GAS_DENSITY, help="rho_g (default 1.23)")
+    n.add_argument(
+        "--gas-viscosity", type=float, default=numbers.GAS_VISCOSITY, help="mu_g (default 1.8e-5)"
+    )
+    n.add_argument(
+        "--bed-height",
+        type=float,
+        default=numbers.THESIS_BED_HEIGHT,
+        help=f"bed height delta for Co [m] (default {numbers.THESIS_BED_HEIGHT:.4g}: the thesis bed, "
+        "2000 spheres of R = 0.5 mm in 30 mm x 1 mm at eps 0.4)",
+    )
+    n.add_argument("--gravity", type=float, default=numbers.GRAVITY, help="g (default 9.81)")
+    n.add_argument("--json", action="store_true", help="print one JSON object")
+    n.set_defaults(func=_cmd_numbers)
 
     b = sub.add_parser(
         "bench",
