@@ -1,0 +1,110 @@
+"""Pendular liquid-bridge force laws: capillary force, rupture distance, lubrication (PHYSICS.md 5).
+
+Scalar functions only, like `fluidsweep.physics.contact`; the pair kernel computes the geometry
+(separation h = |x1 - x2| - R1 - R2, normal and tangential relative velocity) once and composes
+these. All quantities SI; `bridge_volume` is the dimensionless Vhat = V_bridge / R^3 of the scene
+key liquid.bridge_volume; `contact_angle` is in radians. R is the bridge radius of
+`bridge_radius` (the harmonic mean for unequal spheres).
+
+The constants below are the PHYSICS.md defaults for Python callers (scene defaults, tests). The
+numba functions never read them: numba freezes globals at compile time, so every parameter is an
+argument.
+"""
+
+import math
+
+from numba import njit
+
+# Dimensionless bridge volume V/R^3 (the thesis does not state one; PHYSICS.md 5).
+DEFAULT_BRIDGE_VOLUME = 1e-3
+# Contact angle theta in radians (perfect wetting).
+DEFAULT_CONTACT_ANGLE = 0.0
+# Liquid viscosity mu_l in Pa s (water).
+DEFAULT_VISCOSITY = 1e-3
+# Asperity size S_o in m: the floor on the separation in the lubrication laws.
+DEFAULT_MIN_SEPARATION = 1e-6
+
+
+@njit(cache=True)
+def bridge_radius(r1, r2):
+    """R = 2 R1 R2 / (R1 + R2), the harmonic mean used by eqs 2-15 to 2-19 for unequal spheres.
+
+    For equal spheres R is the particle radius (not the effective radius R* = R/2 of the contact laws).
+    """
+    return 2.0 * r1 * r2 / (r1 + r2)
+
+
+@njit(cache=True)
+def rupture_distance(radius, bridge_volume, contact_angle):
+    """h_c = R (0.62 theta + 0.99) Vhat^0.34 (eq 2-17; Lian et al. 1993), Vhat = V / R^3."""
+    return radius * (0.62 * contact_angle + 0.99) * bridge_volume**0.34
+
+
+@njit(cache=True)
+def capillary_force(h, radius, surface_tension, bridge_volume, contact_angle):
+    """Attractive capillary force magnitude (>= 0) of a bridge at surface separation h (eqs 2-15, 2-16).
+
+    Mikami et al. (1998) particle-particle fit: F_c = pi R gamma Fhat(hhat), Fhat = exp(A hhat + B) + C,
+    hhat = max(h, 0) / R, A = -1.1 Vhat^-0.53, B = (-0.34 ln Vhat - 0.96) theta^2 - 0.019 ln Vhat + 0.48,
+    C = 0.0042 ln Vhat + 0.078. Overlapping particles (h < 0) get the contact value. The caller
+    applies the direction (pulling the centres together) and the rupture test (h > h_c: no force).
+
+    Two departures from the printed thesis (PHYSICS.md 5): (a) the fit is normalised by pi R gamma,
+    not the printed 2 pi R gamma, which would give about 3.8 pi R gamma at contact, far above
+    Fisher's limit 2 pi R gamma for two equal spheres; with pi R gamma the contact value is
+    1.9 to 2.0 pi R gamma for small volumes; (b) C = 0.0042 ln Vhat + 0.078 (Mikami's constant):
+    the printed 0.0078 drops a digit.
+    """
+    ln_v = math.log(bridge_volume)
+    a = -1.1 * bridge_volume ** (-0.53)
+    b = (-0.34 * ln_v - 0.96) * contact_angle * contact_angle - 0.019 * ln_v + 0.48
+    c = 0.0042 * ln_v + 0.078
+    h_hat = max(h, 0.0) / radius
+    return math.pi * radius * surface_tension * (math.exp(a * h_hat + b) + c)
+
+
+@njit(cache=True)
+def lubrication_normal_coefficient(h, radius, viscosity, min_separation):
+    """c_n = 6 pi mu_l R^2 / (2 h_eff), h_eff = max(h, S_o): the c in F_vn = -c_n v_n (eq 2-18).
+
+    As printed, eq 2-18 is twice Reynolds' lubrication force between two equal spheres,
+    6 pi mu_l (R/2)^2 v_n / h with the effective radius R/2; PHYSICS.md keeps the thesis' form.
+    The floor S_o (asperity size) keeps it finite at contact and under overlap (h < 0).
+    """
+    return 6.0 * math.pi * viscosity * radius * radius / (2.0 * max(h, min_separation))
+
+
+@njit(cache=True)
+def lubrication_normal(h, radius, viscosity, v_n, min_separation):
+    """Normal viscous force of a bridge, F_vn = -6 pi mu_l R^2 v_n / (2 h_eff) (eq 2-18).
+
+    v_n is the normal relative velocity, > 0 when the surfaces separate; the returned value is the
+    force along n on particle 1 (n from 2 to 1), so it opposes v_n: it resists both approach and
+    separation. h_eff = max(h, S_o); see `lubrication_normal_coefficient` for the factor 2 relative
+    to Reynolds.
+    """
+    return -lubrication_normal_coefficient(h, radius, viscosity, min_separation) * v_n
+
+
+@njit(cache=True)
+def lubrication_tangential(h, radius, viscosity, v_t, min_separation):
+    """Tangential viscous force F_vt = -(8/15 ln(R / (2 h_eff)) + 0.9588) 6 pi mu_l R v_t (eq 2-19).
+
+    v_t is a component (or the magnitude) of the tangential relative velocity of particle 1 against
+    particle 2; the returned value opposes it. h_eff = max(h, S_o) as in the normal law, which keeps
+    the logarithm finite at contact and under overlap.
+    """
+    h_eff = max(h, min_separation)
+    coef = (8.0 / 15.0 * math.log(radius / (2.0 * h_eff)) + 0.9588) * 6.0 * math.pi * viscosity * radius
+    return -coef * v_t
+
+
+@njit(cache=True)
+def lubrication_time_step_bound(m_star, radius, viscosity, min_separation):
+    """dt_max = 2 m* / c_n(S_o), c_n(S_o) = 6 pi mu_l R^2 / (2 S_o): explicit stability of eq 2-18.
+
+    The largest lubrication coefficient (at h <= S_o) acting on the reduced mass m* is a linear
+    damper m* dv/dt = -c_n v; an explicit step is stable only while dt < 2 m* / c_n (PHYSICS.md 5,
+    stiffness warning). Far above the contact time step for water, not for glycerol-like liquids.
+    """
+    return 2.0 * m_star / lubrication_normal_coefficient(min_separation, radius, viscosity, min_separation)
