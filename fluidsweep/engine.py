@@ -108,7 +108,6 @@ class Simulation:
 
     def __init__(self, scene: Scene, state: DemState | None = None):
         self.scene = scene
-        self.effects = scene.effects
         d, p, n = scene["domain"], scene["particles"], scene["numerics"]
         self.material = Material.from_scene(scene)
         self.dt, self.dt_info = choose_time_step(scene, self.material)
@@ -126,8 +125,8 @@ class Simulation:
         self.max_overlap = 0.0
         self.contacts = 0
         s = self.state
-        self.inv_mass = 1.0 / s.mass if s.n else s.mass
-        self.inv_inertia = 1.0 / s.inertia if s.n else s.mass
+        self.inv_mass = 1.0 / s.mass
+        self.inv_inertia = 1.0 / s.inertia
         if s.step == 0:
             self._prime()
         else:  # resumed: the wall list is a function of the positions at the last build

@@ -16,8 +16,8 @@ E = 66 GPa times numerics.stiffness_scale, e = 0.9):
   weight a Hertz overlap is (F / k_n)^(2/3) with k_n proportional to E, so the overlap at rest
   should scale as stiffness_scale^(-2/3) from the reference's. A pour is chaotic: the same case
   with other lattice seeds gives the noise floor of these differences.
-- Cost: wall time of `Simulation.advance` per simulated second of the bed (JIT warmed up first,
-  setup and measurement excluded).
+- Cost: wall time of `Simulation.advance` per simulated second of the bed (the JIT compiles when
+  the Simulation is built; setup and measurement excluded).
 """
 
 from __future__ import annotations
@@ -167,13 +167,6 @@ def settle(material, stiffness, dt_safety, particles, width, settle_time, seed=0
     )
 
 
-def warm_up(material: dict) -> None:
-    """Compile (or load from the numba cache) every kernel the measurements use."""
-    bounce(material, 1e-3, 0.5, 1)
-    sim = Simulation(bed_scene(material, 1e-3, 0.5, 12, 0.004, 1e-3, 0))
-    sim.advance(200)
-
-
 MAIN_COLUMNS = {
     "stiffness_scale": "stiffness_scale",
     "dt_safety": "dt_safety",
@@ -270,7 +263,6 @@ def main(args: argparse.Namespace) -> int:
     cases = {(soft, d) for d in dts_grid} | {(s, dts_ref) for s in stiff_grid}
     cases = sorted(cases, key=lambda c: (-c[0], c[1]))
     material = thesis_material()
-    warm_up(material)
 
     bounces = {
         (s, d): bounce(material, s, d, cfg["phases"])

@@ -10,7 +10,7 @@ both beds have the same depth), the six walls, skin 0.1 mm.
   dt = 0.2 T_R.
   LIGGGHTS starts from the same settled positions.
 Both codes run in this one process's session, one after the other on the same machine; the JIT is
-warmed up before fluidsweep's clock starts. Times are wall-clock.
+compiled when the Simulation is built, before fluidsweep's clock starts. Times are wall-clock.
 """
 
 from __future__ import annotations
@@ -77,7 +77,6 @@ def contacts_per_particle(state: DemState) -> float:
 
 
 def time_fluidsweep(sim: Simulation, steps: int) -> dict:
-    sim.advance(10)  # JIT warm-up (and the cache load) stays out of the clock
     rebuilds0 = sim.rebuilds
     t0 = time.perf_counter()
     sim.advance(steps)
