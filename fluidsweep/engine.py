@@ -5,9 +5,10 @@ snapshots.h5 (+ .xdmf) and checkpoint.h5; `run(..., resume=True)` continues from
 ends with the same state as the uninterrupted run. summary.json says "running" until the run ends
 and "ok" only once everything else is written, all files are replaced atomically.
 
-Effects: a scene with particles has the DEM (`dem`). The gas (`gas`) and liquid bridges
-(`bridges`) plug in as stages of `Simulation.advance` when they exist; a scene without them builds
-nothing of theirs.
+Effects: a scene with particles has the DEM (`dem`); one with a liquid of non-zero surface tension
+has liquid bridges (`bridges`): a wider pair list (out to the rupture distance), a fourth history
+column (the bridge flag), the wet pair kernel and the lubrication bound in the time step. A dry
+scene builds none of it and runs the dry kernel. The gas (`gas`) plugs in the same way when it lands.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from fluidsweep.dem.state import DemState
 from fluidsweep.io.checkpoint import read_checkpoint, write_checkpoint
 from fluidsweep.io.files import write_json, write_parquet, write_text
 from fluidsweep.io.snapshots import SnapshotWriter
-from fluidsweep.materials import Material, auto_time_step
+from fluidsweep.materials import Liquid, Material, auto_time_step
 from fluidsweep.progress import Progress
 from fluidsweep.scene import Scene, SceneError
 
@@ -53,7 +54,7 @@ class RunResult:
         return pd.read_parquet(self.path / "timeseries.parquet")
 
 
-def choose_time_step(scene: Scene, material: Material) -> tuple[float, dict]:
+def choose_time_step(scene: Scene, material: Material, liquid: Liquid | None = None) -> tuple[float, dict]:
     """The DEM time step: auto (materials.auto_time_step) or the scene's, checked against the bound.
 
     The reference impact speed is the largest of the free-fall speed over the box height, the
@@ -63,16 +64,18 @@ def choose_time_step(scene: Scene, material: Material) -> tuple[float, dict]:
     speeds = [math.sqrt(2.0 * d["gravity"] * d["height"]), 1.0]
     if p["velocities"]:
         speeds.append(float(np.linalg.norm(np.asarray(p["velocities"]), axis=1).max()))
-    dt_auto, info = auto_time_step(material, n["dt_safety"], max(speeds))
+    dt_auto, info = auto_time_step(material, n["dt_safety"], max(speeds), liquid)
     if n["dt"] == "auto":
         return dt_auto, info
     dt = float(n["dt"])
     if dt > info["stability_bound"]:
+        lub = info.get("lubrication_time_step")
         raise SceneError(
             f"numerics.dt = {dt:.4g} s exceeds the stability bound {info['stability_bound']:.4g} s "
             f"(Rayleigh time {info['rayleigh_time']:.4g} s, Hertz contact time "
-            f"{info['hertz_contact_time']:.4g} s / 5 at {info['reference_speed']:.3g} m/s); "
-            f'use a smaller dt or dt = "auto"'
+            f"{info['hertz_contact_time']:.4g} s / 5 at {info['reference_speed']:.3g} m/s"
+            + (f", lubrication 2 m*/c_n(S_o) = {lub:.4g} s" if lub is not None else "")
+            + '); use a smaller dt or dt = "auto"'
         )
     return dt, info
 
@@ -110,7 +113,8 @@ class Simulation:
         self.scene = scene
         d, p, n = scene["domain"], scene["particles"], scene["numerics"]
         self.material = Material.from_scene(scene)
-        self.dt, self.dt_info = choose_time_step(scene, self.material)
+        self.liquid = Liquid.from_scene(scene)
+        self.dt, self.dt_info = choose_time_step(scene, self.material, self.liquid)
         self.state = state if state is not None else initial_state(scene)
         self.lo = np.zeros(3)
         self.hi = np.array([d["width"], d["height"], d["thickness"]])
@@ -119,11 +123,17 @@ class Simulation:
         self.walls = np.array([True, True, True, True, not self.planar, not self.planar])
         self.cp = self.material.contact_params()
         self.skin = n["neighbor_skin"] * 2.0 * p["radius"]
+        wet = self.liquid is not None
+        self.bp = self.liquid.bridge_params() if wet else np.zeros(0)
+        self.hist_width = 4 if wet else 3
+        self.reach = self.skin + (self.liquid.rupture_distance(p["radius"]) if wet else 0.0)
         self.search_code = SEARCHES.index(n["neighbor_search"])
         self.n_ids = int(self.state.ids.max()) + 1 if self.state.n else 1
         self.rebuilds = 0
         self.max_overlap = 0.0
         self.contacts = 0
+        self.bridges_formed = 0  # by this object's steps
+        self.bridges_ruptured = 0
         s = self.state
         self.inv_mass = 1.0 / s.mass
         self.inv_inertia = 1.0 / s.inertia
@@ -137,15 +147,15 @@ class Simulation:
     def _prime(self) -> None:
         """Build the lists and the forces at the initial state."""
         s = self.state
-        s.pairs = search_by_code(self.search_code, s.x, s.radius, s.ids, self.skin,
-                                        self.lo, self.hi)
-        s.hist = np.zeros((len(s.pairs), 3))
+        s.pairs = search_by_code(self.search_code, s.x, s.radius, s.ids, self.reach, self.lo, self.hi)
+        s.hist = np.zeros((len(s.pairs), self.hist_width))
         s.x_build[:] = s.x
         self.wall_list = forces.wall_candidates(s.x, s.radius, self.walls, self.lo, self.hi,
                                                 self.skin)
-        worst, _, self.contacts = integrate.compute_forces(
+        worst, _, self.contacts, formed, _ = integrate.compute_forces(
             s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, s.wall_hist.reshape(-1, 3), s.pairs,
-            s.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.dt)
+            s.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp, self.dt)
+        self.bridges_formed += formed
         self.max_overlap = max(self.max_overlap, worst)
 
     def advance(self, nsteps: int) -> None:
@@ -155,15 +165,18 @@ class Simulation:
             s.step += nsteps
             s.time = s.step * self.dt
             return
-        pairs, hist, wall_list, done, rebuilds, worst, contacts, status, bad = integrate.advance(
+        (pairs, hist, wall_list, done, rebuilds, worst, contacts, formed, ruptured, status,
+         bad) = integrate.advance(
             s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, self.inv_mass, self.inv_inertia, s.ids,
             self.n_ids, s.wall_hist.reshape(-1, 3), s.pairs, s.hist, self.wall_list, s.x_build,
-            self.walls, self.lo, self.hi, self.gravity, self.cp, self.dt, self.skin,
-            self.search_code, nsteps, OVERLAP_LIMIT)
+            self.walls, self.lo, self.hi, self.gravity, self.cp, self.bp, self.dt, self.skin,
+            self.reach, self.search_code, nsteps, OVERLAP_LIMIT)
         s.pairs, s.hist, self.wall_list = pairs, hist, wall_list
         s.step += done
         s.time = s.step * self.dt
         self.rebuilds += rebuilds
+        self.bridges_formed += formed
+        self.bridges_ruptured += ruptured
         if done:
             self.contacts = contacts
         self.max_overlap = max(self.max_overlap, worst)
@@ -191,6 +204,14 @@ class Simulation:
             f"{where}; the contacts are too soft for the load (raise "
             f"numerics.stiffness_scale) or {dt_hint}"
         )
+
+    def bridge_counts(self) -> np.ndarray:
+        """Each particle's number of liquid bridges (local order); zeros in a dry scene."""
+        s = self.state
+        if self.liquid is None:
+            return np.zeros(s.n, dtype=np.int32)
+        on = s.pairs[s.hist[:, 3] != 0.0]
+        return np.bincount(on.ravel(), minlength=s.n).astype(np.int32)
 
     def kinetic_energy(self) -> float:
         s = self.state
@@ -300,13 +321,14 @@ def _describe(sim: Simulation) -> dict:
         "restitution": m.restitution,
         "damping_c": m.damping_c,
         "youngs_modulus_used": m.youngs_modulus,
+        **({"rupture_distance_m": sim.liquid.rupture_distance(m.radius)} if sim.liquid else {}),
     }
 
 
 def _row(sim: Simulation, phase: str, max_overlap: float, coloured: bool) -> dict:
     """One time-series row; segregation_intensity is NaN until the bed is coloured at gas start."""
     s = sim.state
-    return {
+    row = {
         "t": s.time,
         "step": s.step,
         "phase": phase,
@@ -315,6 +337,9 @@ def _row(sim: Simulation, phase: str, max_overlap: float, coloured: bool) -> dic
         "max_overlap_ratio": max_overlap,
         "segregation_intensity": segregation_intensity(s.x, s.color) if coloured else math.nan,
     }
+    if sim.liquid is not None:
+        row["n_bridges"] = int(np.count_nonzero(s.hist[:, 3]))
+    return row
 
 
 def _mixing_summary(rows: list, settle_steps: int) -> dict:
@@ -341,11 +366,14 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
     every = max(1, round(r["output_interval"] / sim.dt))
     snaps = None
     if scene["output"]["snapshots"] and s.n:
-        snaps = SnapshotWriter(rd.path / "snapshots.h5", s.ids, s.radius, s.color)
+        snaps = SnapshotWriter(rd.path / "snapshots.h5", s.ids, s.radius, s.color,
+                               bridges=sim.liquid is not None)
         snaps.truncate(carried.get("frames", 0))
     step_time = carried.get("step_time_s", 0.0)
     rebuilds = carried.get("neighbor_rebuilds", 0)
     worst_run = carried.get("max_overlap_ratio", 0.0)
+    formed0 = carried.get("bridges_formed", 0)
+    ruptured0 = carried.get("bridges_ruptured", 0)
 
     def output(phase):
         nonlocal worst_run
@@ -353,12 +381,14 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
         rows.append(_row(sim, phase, sim.max_overlap, s.step >= settle_steps))
         sim.max_overlap = 0.0
         if snaps is not None:
-            snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w)
+            snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w, sim.bridge_counts())
         now = {
             "frames": snaps.frames if snaps else 0,
             "step_time_s": step_time,
             "neighbor_rebuilds": rebuilds + sim.rebuilds,
             "max_overlap_ratio": worst_run,
+            "bridges_formed": formed0 + sim.bridges_formed,
+            "bridges_ruptured": ruptured0 + sim.bridges_ruptured,
             "wall_time_s": carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0,
         }
         write_checkpoint(
@@ -398,6 +428,10 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
         "particle_steps_per_s": s.n * s.step / step_time if step_time > 0 else None,
         "n_contacts_final": sim.contacts,
     }
+    if sim.liquid is not None:
+        result["bridges_formed"] = formed0 + sim.bridges_formed
+        result["bridges_ruptured"] = ruptured0 + sim.bridges_ruptured
+        result["n_bridges_final"] = int(np.count_nonzero(s.hist[:, 3]))
     if s.n:
         result["packing_fraction"] = packing_fraction(s.x, s.radius, sim.hi)
     result.update(_mixing_summary(rows, settle_steps))

@@ -1,7 +1,7 @@
 """Derived material constants, the restitution calibration of the damping, and time-step bounds.
 
-PHYSICS.md sections 2, 3 and 8. One material for particles and walls (a wall is a flat body of
-the same material with infinite mass and radius).
+PHYSICS.md sections 2, 3, 5 and 8. One material for particles and walls (a wall is a flat body of
+the same material with infinite mass and radius), and the liquid of a wet scene.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+
+from fluidsweep.physics import bridges
 
 
 def shear_modulus(youngs_modulus: float, poisson_ratio: float) -> float:
@@ -152,13 +154,57 @@ class Material:
         }
 
 
+@dataclass(frozen=True)
+class Liquid:
+    """The liquid of the pendular bridges (PHYSICS.md 5); None for a dry scene."""
+
+    surface_tension: float
+    viscosity: float
+    bridge_volume: float  # Vhat = V / R^3
+    contact_angle: float  # rad
+    min_separation: float  # S_o, m
+
+    @classmethod
+    def from_scene(cls, scene) -> Liquid | None:
+        q = scene["liquid"]
+        if q["surface_tension"] <= 0.0:
+            return None
+        return cls(q["surface_tension"], q["viscosity"], q["bridge_volume"], q["contact_angle"],
+                   q["min_separation"])
+
+    def rupture_distance(self, radius: float) -> float:
+        """h_c (eq 2-17) of a bridge between two spheres of this radius."""
+        return float(bridges.rupture_distance(radius, self.bridge_volume, self.contact_angle))
+
+    def bridge_params(self) -> np.ndarray:
+        """The parameter vector of the wet pair kernel: gamma, mu_l, S_o, h_c / R, and the Mikami
+        coefficients A, B, C (computed once here rather than per pair and step)."""
+        a, b, c = bridges.mikami_coefficients(self.bridge_volume, self.contact_angle)
+        return np.array([self.surface_tension, self.viscosity, self.min_separation,
+                         self.rupture_distance(1.0), a, b, c])
+
+    def lubrication_time_step(self, material: Material) -> float:
+        """2 m* / c_n(S_o) for two particles of `material` (explicit stability of eq 2-18)."""
+        return float(bridges.lubrication_time_step_bound(0.5 * material.mass, material.radius,
+                                                         self.viscosity, self.min_separation))
+
+
 # Steps per Hertz collision that the auto time step guarantees at dt_safety = 1.
 STEPS_PER_CONTACT = 5.0
 
 
-def auto_time_step(material: Material, dt_safety: float, speed: float) -> tuple[float, dict]:
-    """dt = dt_safety * min(T_R, t_c(speed) / 5): at the default safety 0.2, at least 25 steps per
-    collision at `speed` and 1/5 of the Rayleigh time. Returns dt and the bounds used."""
+def auto_time_step(
+    material: Material, dt_safety: float, speed: float, liquid: Liquid | None = None
+) -> tuple[float, dict]:
+    """dt = dt_safety * min(T_R, t_c(speed) / 5, dt_lub): at the default safety 0.2, at least 25
+    steps per collision at `speed`, 1/5 of the Rayleigh time and, in a wet scene, 1/5 of the
+    explicit stability limit of the lubrication damper at the asperity floor, dt_lub = 2 m* / c_n(S_o)
+    (PHYSICS.md 5). The margin covers a particle held by several bridges at once: k equal dampers
+    on one particle are stable while k c dt / m* stays below about 2, here up to k = 5 at once at
+    S_o. Returns dt and the bounds used."""
     b = material.time_step_bounds(speed)
     bound = min(b["rayleigh_time"], b["hertz_contact_time"] / STEPS_PER_CONTACT)
+    if liquid is not None:
+        b["lubrication_time_step"] = liquid.lubrication_time_step(material)
+        bound = min(bound, b["lubrication_time_step"])
     return dt_safety * bound, dict(b, stability_bound=bound, reference_speed=speed)

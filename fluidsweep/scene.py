@@ -2,7 +2,7 @@
 
 Every key has a type, a default (PHYSICS.md) and a check. Unknown tables or keys, wrong types and
 impossible values raise `SceneError`, whose message names the key and says how to fix it. The
-effects a scene calls for (``dem``, later ``gas`` and ``bridges``) are derived from it, so that the
+effects a scene calls for (``dem``, ``bridges``, later ``gas``) are derived from it, so that the
 engine assembles only what they need.
 """
 
@@ -67,6 +67,14 @@ def _vectors(v):
     return None
 
 
+def _bridge_volume(v):
+    return None if 0 < v <= 0.1 else "must lie in (0, 0.1]: small pendular bridges (the Mikami fit)"
+
+
+def _contact_angle(v):
+    return None if 0 <= v < 0.5 * math.pi else "must lie in [0, pi/2) radians (wetting liquid)"
+
+
 # table -> key -> (type, default, check, doc). A default of REQUIRED must be given by the scene.
 REQUIRED = object()
 NUMBER = (int, float)
@@ -95,6 +103,13 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "positions": (list, None, _vectors, "explicit centres [[x, y, z], ...]; skips the pour"),
         "velocities": (list, None, _vectors, "explicit velocities [[vx, vy, vz], ...]"),
     },
+    "liquid": {
+        "surface_tension": (NUMBER, 0.0, _non_negative, "liquid surface tension gamma, N/m; 0: dry"),
+        "viscosity": (NUMBER, 1e-3, _positive, "liquid viscosity mu_l, Pa s (water 1e-3)"),
+        "bridge_volume": (NUMBER, 1e-3, _bridge_volume, "bridge volume over R^3 (Vhat)"),
+        "contact_angle": (NUMBER, 0.0, _contact_angle, "contact angle theta, rad"),
+        "min_separation": (NUMBER, 1e-6, _positive, "asperity size S_o flooring h in lubrication, m"),
+    },
     "numerics": {
         "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
         "dt_safety": (NUMBER, 0.2, _positive, "fraction of the stability bound used by auto dt"),
@@ -122,7 +137,6 @@ TOP_LEVEL = {"name": (str, "scene", None, "the scene's name")}
 # Tables of the specification that later versions implement: a clear refusal, not a silent ignore.
 NOT_YET = {
     "gas": "the gas phase (issue 4)",
-    "liquid": "liquid bridges (issue 3)",
 }
 
 
@@ -364,7 +378,10 @@ class Scene:
     @property
     def effects(self) -> tuple[str, ...]:
         """The physics this scene calls for; the engine builds exactly these."""
-        return ("dem",) if self.data["particles"]["count"] > 0 else ()
+        if self.data["particles"]["count"] == 0:
+            return ()
+        wet = self.data["liquid"]["surface_tension"] > 0
+        return ("dem", "bridges") if wet else ("dem",)
 
     def to_dict(self) -> dict[str, Any]:
         return _thaw(self.data)

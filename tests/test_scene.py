@@ -104,7 +104,7 @@ def test_unknown_key_without_close_match_lists_the_known_ones():
     assert "output_interval" in message
 
 
-@pytest.mark.parametrize("table", ["gas", "liquid"])
+@pytest.mark.parametrize("table", ["gas"])
 def test_tables_not_implemented_yet_are_refused(table):
     refused(
         scene_with(**{table: {"density": 1.2}}),

@@ -1,5 +1,5 @@
-"""Pair and wall contact forces: the contact geometry once per pair, composed with the scalar laws
-of `fluidsweep.physics.contact` (PHYSICS.md 3, 4).
+"""Pair and wall forces: the contact geometry once per pair, composed with the scalar laws of
+`fluidsweep.physics.contact` (PHYSICS.md 3, 4) and, in a wet scene, `fluidsweep.physics.bridges` (5).
 
 Conventions: for a pair (a, b) the unit normal n points from b to a; v_n > 0 when they separate;
 the contact-point velocity of a relative to b is v_a - v_b + n x (R_a w_a + R_b w_b); the
@@ -7,7 +7,9 @@ tangential spring xi (pair history) belongs to a, and the force on a is F_n n + 
 opposite. The torque on either body is -R n x F_t with its own R (a sphere sliding on a floor comes
 to pure rolling at 5/7 v0: tests/test_verification.py).
 
-The contact-parameter vector is `Material.contact_params()`: E*, G*, c_n, c_t, mu.
+The contact-parameter vector is `Material.contact_params()`: E*, G*, c_n, c_t, mu. A dry scene
+runs `pair_forces`, which has no bridge branch and no bridge column in its history; a wet one runs
+`pair_forces_wet`.
 """
 
 import math
@@ -15,6 +17,12 @@ import math
 import numpy as np
 from numba import njit
 
+from fluidsweep.physics.bridges import (
+    bridge_radius,
+    capillary_force_fit,
+    lubrication_normal_coefficient,
+    lubrication_tangential_coefficient,
+)
 from fluidsweep.physics.contact import (
     coulomb_scale,
     hertz_stiffness,
@@ -85,8 +93,39 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, cp
 
 
 @njit(cache=True)
+def _contact_velocity(v, w, a, b, ra, rb, nx, ny, nz):
+    """Velocity of a's surface point relative to b's: v_a - v_b + n x (R_a w_a + R_b w_b)."""
+    sx = ra * w[a, 0] + rb * w[b, 0]
+    sy = ra * w[a, 1] + rb * w[b, 1]
+    sz = ra * w[a, 2] + rb * w[b, 2]
+    return (v[a, 0] - v[b, 0] + ny * sz - nz * sy,
+            v[a, 1] - v[b, 1] + nz * sx - nx * sz,
+            v[a, 2] - v[b, 2] + nx * sy - ny * sx)
+
+
+@njit(cache=True)
+def _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz):
+    """Force (fx, fy, fz) on a and its opposite on b; torque -R n x F_t on each (F_t its tangential part)."""
+    f[a, 0] += fx
+    f[a, 1] += fy
+    f[a, 2] += fz
+    f[b, 0] -= fx
+    f[b, 1] -= fy
+    f[b, 2] -= fz
+    cx = ny * ftz - nz * fty
+    cy = nz * ftx - nx * ftz
+    cz = nx * fty - ny * ftx
+    tq[a, 0] -= ra * cx
+    tq[a, 1] -= ra * cy
+    tq[a, 2] -= ra * cz
+    tq[b, 0] -= rb * cx
+    tq[b, 1] -= rb * cy
+    tq[b, 2] -= rb * cz
+
+
+@njit(cache=True)
 def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
-    """Add the contact forces of every pair in the list to f and tq.
+    """Add the contact forces of every pair in the list to f and tq (the dry kernel).
 
     Pairs out of contact have their spring reset.
     Returns (largest overlap / smaller diameter, a particle of that contact, contacts).
@@ -116,39 +155,94 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
         nx = dx * inv
         ny = dy * inv
         nz = dz * inv
-        sx = ra * w[a, 0] + rb * w[b, 0]
-        sy = ra * w[a, 1] + rb * w[b, 1]
-        sz = ra * w[a, 2] + rb * w[b, 2]
-        vcx = v[a, 0] - v[b, 0] + ny * sz - nz * sy
-        vcy = v[a, 1] - v[b, 1] + nz * sx - nx * sz
-        vcz = v[a, 2] - v[b, 2] + nx * sy - ny * sx
+        vcx, vcy, vcz = _contact_velocity(v, w, a, b, ra, rb, nx, ny, nz)
         r_star = ra * rb / sum_r
         m_star = mass[a] * mass[b] / (mass[a] + mass[b])
         fx, fy, fz, ftx, fty, ftz = _contact(
             nx, ny, nz, alpha, vcx, vcy, vcz, hist, p, r_star, m_star, dt, cp
         )
-        f[a, 0] += fx
-        f[a, 1] += fy
-        f[a, 2] += fz
-        f[b, 0] -= fx
-        f[b, 1] -= fy
-        f[b, 2] -= fz
-        # torque -R n x F_t on each body
-        cx = ny * ftz - nz * fty
-        cy = nz * ftx - nx * ftz
-        cz = nx * fty - ny * ftx
-        tq[a, 0] -= ra * cx
-        tq[a, 1] -= ra * cy
-        tq[a, 2] -= ra * cz
-        tq[b, 0] -= rb * cx
-        tq[b, 1] -= rb * cy
-        tq[b, 2] -= rb * cz
+        _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz)
         ratio = alpha / (2.0 * min(ra, rb))
         if ratio > worst:
             worst = ratio
             who = a
         contacts += 1
     return worst, who, contacts
+
+
+@njit(cache=True)
+def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt):
+    """Contact plus liquid-bridge forces of every pair (PHYSICS.md 5); hist[p, 3] = 1 marks a bridge.
+
+    A bridge forms when the pair touches (separation h <= 0), never with a wall, and lasts while
+    h <= h_c = R (0.62 theta + 0.99) Vhat^0.34 (eq 2-17, R the harmonic mean radius); after
+    rupture the pair is dry until it touches again. While it lasts it adds, along n, the capillary
+    pull F_c(h) (eqs 2-15, 2-16) and the normal lubrication -c_n(h) v_n (eq 2-18), and the
+    tangential lubrication -c_t(h) v_t (eq 2-19) with its torque, h floored at S_o in both.
+    bp is `Liquid.bridge_params()`: gamma, mu_l, S_o, h_c / R, A, B, C.
+
+    The Verlet list must reach R_a + R_b + h_c + skin so that a bridge cannot leave it unseen.
+    Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured).
+    """
+    gamma, mu_l, s_o, hc_factor, fa, fb, fc = bp[0], bp[1], bp[2], bp[3], bp[4], bp[5], bp[6]
+    worst = 0.0
+    who = -1
+    contacts = 0
+    formed = 0
+    ruptured = 0
+    for p in range(pairs.shape[0]):
+        a = pairs[p, 0]
+        b = pairs[p, 1]
+        dx = x[a, 0] - x[b, 0]
+        dy = x[a, 1] - x[b, 1]
+        dz = x[a, 2] - x[b, 2]
+        ra = radius[a]
+        rb = radius[b]
+        sum_r = ra + rb
+        d2 = dx * dx + dy * dy + dz * dz
+        bridged = hist[p, 3] != 0.0
+        if d2 >= sum_r * sum_r:
+            hist[p, 0] = 0.0
+            hist[p, 1] = 0.0
+            hist[p, 2] = 0.0
+            if not bridged and d2 > sum_r * sum_r:
+                continue
+        dist = math.sqrt(d2)
+        h = dist - sum_r
+        r_bridge = bridge_radius(ra, rb)
+        if bridged and h > hc_factor * r_bridge:
+            hist[p, 3] = 0.0
+            ruptured += 1
+            continue
+        if not bridged:
+            hist[p, 3] = 1.0
+            formed += 1
+        inv = 1.0 / dist
+        nx = dx * inv
+        ny = dy * inv
+        nz = dz * inv
+        vcx, vcy, vcz = _contact_velocity(v, w, a, b, ra, rb, nx, ny, nz)
+        fx = fy = fz = ftx = fty = ftz = 0.0
+        if h < 0.0:
+            m_star = mass[a] * mass[b] / (mass[a] + mass[b])
+            fx, fy, fz, ftx, fty, ftz = _contact(
+                nx, ny, nz, -h, vcx, vcy, vcz, hist, p, ra * rb / sum_r, m_star, dt, cp
+            )
+            ratio = -h / (2.0 * min(ra, rb))
+            if ratio > worst:
+                worst = ratio
+                who = a
+            contacts += 1
+        vn = vcx * nx + vcy * ny + vcz * nz
+        c_t = lubrication_tangential_coefficient(h, r_bridge, mu_l, s_o)
+        lx = -c_t * (vcx - vn * nx)
+        ly = -c_t * (vcy - vn * ny)
+        lz = -c_t * (vcz - vn * nz)
+        f_n = -capillary_force_fit(h, r_bridge, gamma, fa, fb, fc)
+        f_n -= lubrication_normal_coefficient(h, r_bridge, mu_l, s_o) * vn
+        _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx + f_n * nx + lx, fy + f_n * ny + ly,
+                  fz + f_n * nz + lz, ftx + lx, fty + ly, ftz + lz)
+    return worst, who, contacts, formed, ruptured
 
 
 @njit(cache=True)

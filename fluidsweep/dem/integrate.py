@@ -8,7 +8,7 @@ kick. Forces use the half-step velocities (as LAMMPS/LIGGGHTS nve/sphere do).
 import numpy as np
 from numba import njit
 
-from fluidsweep.dem.forces import pair_forces, wall_candidates, wall_forces
+from fluidsweep.dem.forces import pair_forces, pair_forces_wet, wall_candidates, wall_forces
 from fluidsweep.dem.neighbors import carry_history, search_by_code
 
 # Run status codes returned by `advance`.
@@ -53,19 +53,25 @@ def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_bui
 
 
 @njit(cache=True)
-def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, dt):
-    """Gravity plus contact forces at the current state.
+def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp,
+                   dt):
+    """Gravity plus contact forces (and bridge forces when bp, the bridge parameters, is not empty).
 
-    Returns (worst overlap ratio, its particle, contacts)."""
+    Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured)."""
     for i in range(x.shape[0]):
         for k in range(3):
             f[i, k] = mass[i] * gravity[k]
             tq[i, k] = 0.0
-    worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt)
+    formed = ruptured = 0
+    if bp.shape[0]:
+        worst_p, who_p, n_p, formed, ruptured = pair_forces_wet(
+            x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt)
+    else:
+        worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt)
     worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt)
     if worst_w > worst_p:
-        return worst_w, who_w, n_p + n_w
-    return worst_p, who_p, n_p + n_w
+        worst_p, who_p = worst_w, who_w
+    return worst_p, who_p, n_p + n_w, formed, ruptured
 
 
 @njit(cache=True)
@@ -91,42 +97,51 @@ def advance(
     hi,
     gravity,
     cp,
+    bp,
     dt,
     skin,
+    reach,
     code,
     nsteps,
     overlap_limit,
 ):
     """Run up to nsteps velocity-Verlet steps; stops early at the first failure.
 
-    Returns (pairs, hist, wall_list, steps done, rebuilds, worst overlap ratio, contacts, status, particle).
+    The pair list holds the pairs closer than R_a + R_b + reach (reach = skin, plus the rupture
+    distance in a wet scene) and is rebuilt when a particle has moved more than skin / 2.
+    Returns (pairs, hist, wall_list, steps done, rebuilds, worst overlap ratio, contacts, bridges
+    formed, bridges ruptured, status, particle).
     """
     half = 0.5 * dt
     trigger = (0.5 * skin) ** 2
     rebuilds = 0
     worst_run = 0.0
-    contacts = 0
+    contacts = formed = ruptured = 0
     for step in range(nsteps):
         bad, moved2 = kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half, dt, lo, hi, x_build)
         if bad >= 0:
             status = NOT_FINITE if not np.isfinite(x[bad]).all() else LEFT_BOX
-            return pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, status, bad
+            return (pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, formed, ruptured,
+                    status, bad)
         if moved2 > trigger:
-            new_pairs = search_by_code(code, x, radius, ids, skin, lo, hi)
+            new_pairs = search_by_code(code, x, radius, ids, reach, lo, hi)
             hist = carry_history(pairs, hist, new_pairs, ids, n_ids)
             pairs = new_pairs
             wall_list = wall_candidates(x, radius, walls, lo, hi, skin)
             x_build[:] = x
             rebuilds += 1
-        worst, who, contacts = compute_forces(
-            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, dt
+        worst, who, contacts, new, broken = compute_forces(
+            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp, dt
         )
+        formed += new
+        ruptured += broken
         kick(v, w, f, tq, inv_mass, inv_inertia, half)
         if worst > worst_run:
             worst_run = worst
         if worst > overlap_limit:
-            return pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, OVERLAP, who
-    return pairs, hist, wall_list, nsteps, rebuilds, worst_run, contacts, OK, -1
+            return (pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, formed, ruptured,
+                    OVERLAP, who)
+    return (pairs, hist, wall_list, nsteps, rebuilds, worst_run, contacts, formed, ruptured, OK, -1)
 
 
 @njit(cache=True)

@@ -1,7 +1,8 @@
 """Snapshots in HDF5, ordered by particle id, with an XDMF sidecar that ParaView opens.
 
 Layout (DESIGN.md): /time (S), /particles/{id, radius, color} (N), and
-/particles/{position, velocity, angular_velocity} (S, N, 3).
+/particles/{position, velocity, angular_velocity} (S, N, 3); in a wet scene also
+/particles/bridges (S, N), each particle's number of liquid bridges.
 """
 
 from __future__ import annotations
@@ -17,10 +18,13 @@ SERIES = ("position", "velocity", "angular_velocity")
 
 
 class SnapshotWriter:
-    """Appends one frame per output time; `truncate(k)` drops frames past k (used on resume)."""
+    """Appends one frame per output time; `truncate(k)` drops frames past k (used on resume).
 
-    def __init__(self, path: str | Path, ids, radius, color):
+    With `bridges=True` every frame also has each particle's bridge count."""
+
+    def __init__(self, path: str | Path, ids, radius, color, bridges: bool = False):
         self.path = Path(path)
+        self.bridges = bridges
         order = np.argsort(ids)
         with h5py.File(self.path, "a") as h5:
             if "time" not in h5:
@@ -34,6 +38,9 @@ class SnapshotWriter:
                     g.create_dataset(
                         name, shape=(0, n, 3), maxshape=(None, n, 3), dtype="f8", chunks=(1, n, 3)
                     )
+                if bridges:
+                    g.create_dataset("bridges", shape=(0, n), maxshape=(None, n), dtype="i4",
+                                     chunks=(1, n))
 
     @property
     def frames(self) -> int:
@@ -43,10 +50,13 @@ class SnapshotWriter:
     def truncate(self, frames: int) -> None:
         with h5py.File(self.path, "a") as h5:
             h5["time"].resize((frames,))
-            for name in SERIES:
+            for name in self._series():
                 h5["particles"][name].resize(frames, axis=0)
 
-    def append(self, t: float, ids, color, position, velocity, angular_velocity) -> None:
+    def _series(self) -> tuple[str, ...]:
+        return SERIES + ("bridges",) if self.bridges else SERIES
+
+    def append(self, t: float, ids, color, position, velocity, angular_velocity, bridges=None) -> None:
         order = np.argsort(ids)
         with h5py.File(self.path, "a") as h5:
             k = h5["time"].shape[0]
@@ -57,6 +67,9 @@ class SnapshotWriter:
             for name, data in zip(SERIES, (position, velocity, angular_velocity), strict=True):
                 g[name].resize(k + 1, axis=0)
                 g[name][k] = np.asarray(data)[order]
+            if self.bridges:
+                g["bridges"].resize(k + 1, axis=0)
+                g["bridges"][k] = np.asarray(bridges)[order]
         self.write_xdmf()
 
     def write_xdmf(self) -> None:
@@ -86,6 +99,14 @@ class SnapshotWriter:
                     ("color", "Int", 1),
                 )
             )
+            if self.bridges:
+                scalars += (
+                    '<Attribute Name="bridges" AttributeType="Scalar" Center="Node">'
+                    f'<DataItem ItemType="HyperSlab" Dimensions="{n}" Type="HyperSlab">'
+                    f'<DataItem Dimensions="3 2" Format="XML">{k} 0 1 1 1 {n}</DataItem>'
+                    f'<DataItem Dimensions="{len(times)} {n}" NumberType="Int" Precision="4" '
+                    f'Format="HDF">{h5name}:/particles/bridges</DataItem></DataItem></Attribute>'
+                )
             vectors = "".join(
                 f'<Attribute Name="{name}" AttributeType="Vector" Center="Node">{hyper(name)}'
                 "</Attribute>"

@@ -41,13 +41,34 @@ def rupture_distance(radius, bridge_volume, contact_angle):
 
 
 @njit(cache=True)
+def mikami_coefficients(bridge_volume, contact_angle):
+    """(A, B, C) of the Mikami et al. (1998) particle-particle fit (eq 2-16, with C corrected):
+
+    A = -1.1 Vhat^-0.53, B = (-0.34 ln Vhat - 0.96) theta^2 - 0.019 ln Vhat + 0.48,
+    C = 0.0042 ln Vhat + 0.078 (the printed 0.0078 drops a digit of Mikami's constant).
+    """
+    ln_v = math.log(bridge_volume)
+    a = -1.1 * bridge_volume ** (-0.53)
+    b = (-0.34 * ln_v - 0.96) * contact_angle * contact_angle - 0.019 * ln_v + 0.48
+    c = 0.0042 * ln_v + 0.078
+    return a, b, c
+
+
+@njit(cache=True)
+def capillary_force_fit(h, radius, surface_tension, a, b, c):
+    """F_c = pi R gamma (exp(A hhat + B) + C), hhat = max(h, 0) / R (eq 2-15), with the fit's
+    (A, B, C) from `mikami_coefficients`: the form the pair kernel calls, coefficients computed once."""
+    return math.pi * radius * surface_tension * (math.exp(a * max(h, 0.0) / radius + b) + c)
+
+
+@njit(cache=True)
 def capillary_force(h, radius, surface_tension, bridge_volume, contact_angle):
     """Attractive capillary force magnitude (>= 0) of a bridge at surface separation h (eqs 2-15, 2-16).
 
     Mikami et al. (1998) particle-particle fit: F_c = pi R gamma Fhat(hhat), Fhat = exp(A hhat + B) + C,
-    hhat = max(h, 0) / R, A = -1.1 Vhat^-0.53, B = (-0.34 ln Vhat - 0.96) theta^2 - 0.019 ln Vhat + 0.48,
-    C = 0.0042 ln Vhat + 0.078. Overlapping particles (h < 0) get the contact value. The caller
-    applies the direction (pulling the centres together) and the rupture test (h > h_c: no force).
+    hhat = max(h, 0) / R, A, B, C of `mikami_coefficients`. Overlapping particles (h < 0) get the
+    contact value. The caller applies the direction (pulling the centres together) and the rupture
+    test (h > h_c: no force).
 
     Two departures from the printed thesis (PHYSICS.md 5): (a) the fit is normalised by pi R gamma,
     not the printed 2 pi R gamma, which would give about 3.8 pi R gamma at contact, far above
@@ -55,12 +76,8 @@ def capillary_force(h, radius, surface_tension, bridge_volume, contact_angle):
     1.9 to 2.0 pi R gamma for small volumes; (b) C = 0.0042 ln Vhat + 0.078 (Mikami's constant):
     the printed 0.0078 drops a digit.
     """
-    ln_v = math.log(bridge_volume)
-    a = -1.1 * bridge_volume ** (-0.53)
-    b = (-0.34 * ln_v - 0.96) * contact_angle * contact_angle - 0.019 * ln_v + 0.48
-    c = 0.0042 * ln_v + 0.078
-    h_hat = max(h, 0.0) / radius
-    return math.pi * radius * surface_tension * (math.exp(a * h_hat + b) + c)
+    a, b, c = mikami_coefficients(bridge_volume, contact_angle)
+    return capillary_force_fit(h, radius, surface_tension, a, b, c)
 
 
 @njit(cache=True)
@@ -87,16 +104,24 @@ def lubrication_normal(h, radius, viscosity, v_n, min_separation):
 
 
 @njit(cache=True)
+def lubrication_tangential_coefficient(h, radius, viscosity, min_separation):
+    """c_t = (8/15 ln(R / (2 h_eff)) + 0.9588) 6 pi mu_l R: the c in F_vt = -c_t v_t (eq 2-19).
+
+    h_eff = max(h, S_o) as in the normal law, which keeps the logarithm finite at contact and under
+    overlap.
+    """
+    h_eff = max(h, min_separation)
+    return (8.0 / 15.0 * math.log(radius / (2.0 * h_eff)) + 0.9588) * 6.0 * math.pi * viscosity * radius
+
+
+@njit(cache=True)
 def lubrication_tangential(h, radius, viscosity, v_t, min_separation):
     """Tangential viscous force F_vt = -(8/15 ln(R / (2 h_eff)) + 0.9588) 6 pi mu_l R v_t (eq 2-19).
 
     v_t is a component (or the magnitude) of the tangential relative velocity of particle 1 against
-    particle 2; the returned value opposes it. h_eff = max(h, S_o) as in the normal law, which keeps
-    the logarithm finite at contact and under overlap.
+    particle 2; the returned value opposes it.
     """
-    h_eff = max(h, min_separation)
-    coef = (8.0 / 15.0 * math.log(radius / (2.0 * h_eff)) + 0.9588) * 6.0 * math.pi * viscosity * radius
-    return -coef * v_t
+    return -lubrication_tangential_coefficient(h, radius, viscosity, min_separation) * v_t
 
 
 @njit(cache=True)
