@@ -21,6 +21,7 @@ BENCHES = {
     ),
     "dem": ("dem", "particle-steps per second of dry Hertz-Mindlin beds, beside LIGGGHTS"),
     "accuracy": ("accuracy", "error against wall time for dt_safety and stiffness_scale"),
+    "effects": ("effects", "cost of a DEM step dry, with the bridge code off, and wet"),
 }
 
 

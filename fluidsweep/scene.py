@@ -269,9 +269,10 @@ def _check_positions(pos, radius, d) -> None:
 
 
 def _plain(value, where: str = ""):
-    """A deep copy of TOML data; TOML's dates and times are not scene values."""
+    """A deep copy of TOML data; TOML's dates and times are not scene values. A key set to None
+    (as in `Scene.to_dict()` for an absent optional key) is left out, as TOML would."""
     if isinstance(value, dict):
-        return {k: _plain(v, f"{where}.{k}" if where else k) for k, v in value.items()}
+        return {k: _plain(v, f"{where}.{k}" if where else k) for k, v in value.items() if v is not None}
     if isinstance(value, list):
         return [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
     if isinstance(value, str | int | float | bool):

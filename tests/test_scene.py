@@ -413,6 +413,35 @@ def test_round_trip(tmp_path, source):
     again = Scene.from_toml(path)
     assert again.hash() == s.hash()
     assert again.to_dict() == s.to_dict()
+    assert Scene.from_dict(s.to_dict()).hash() == s.hash()  # the dict round-trips too
+
+
+def test_liquid_table_makes_the_scene_wet():
+    dry = Scene.from_toml("test-bed")
+    assert dry["liquid"]["surface_tension"] == 0.0
+    assert Scene.from_toml("test-bed", {"liquid.viscosity": 1.0}).effects == ("dem",)
+    wet = Scene.from_toml("test-bed", {"liquid.surface_tension": 0.07})
+    assert wet.effects == ("dem", "bridges")
+    assert wet.hash() != dry.hash()
+    assert Scene.from_toml("test-bed", {"liquid.surface_tension": 0.07, "particles.count": 0}).effects == ()
+
+
+@pytest.mark.parametrize(
+    "key, value, needle",
+    [
+        ("surface_tension", -0.1, ">= 0"),
+        ("viscosity", 0.0, "> 0"),
+        ("bridge_volume", 0.5, "(0, 0.1]"),
+        ("contact_angle", 1.6, "pi/2"),
+        ("min_separation", -1e-6, "> 0"),
+        ("volume", 1e-3, "did you mean 'bridge_volume'"),
+    ],
+)
+def test_bad_liquid_values_are_refused(key, value, needle):
+    with pytest.raises(SceneError) as err:
+        Scene.from_toml("test-bed", {f"liquid.{key}": value})
+    assert f"liquid.{key}" in str(err.value) or "[liquid]" in str(err.value)
+    assert needle in str(err.value)
 
 
 def test_scene_is_read_only():

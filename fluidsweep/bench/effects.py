@@ -1,0 +1,113 @@
+"""`fluidsweep bench effects`: what each effect costs per DEM step, measured side by side in one run.
+
+The bed is the `bench dem` collapse scene (N spheres of 1 mm, E = 66 MPa, dt = 3.3985e-6 s, skin
+0.1 mm), poured from its lattice and settled dry for `--settle-time` so that every variant starts
+from the same packed bed, where most pairs touch. From there each variant runs `--steps` steps:
+- dry: no [liquid] table (the dry kernel, three history columns, the contact-only pair list);
+- off: a [liquid] table with surface_tension = 0: the bridge code is installed but the scene is
+  dry, so it must cost what dry costs (DESIGN.md principle 1);
+- wet: water bridges, gamma = 0.07 N/m (the wet kernel, the bridge flag, the list out to R_a + R_b
+  + h_c + skin); bridges form at every contact of the settled bed in the first step.
+Variants are timed in interleaved rounds (dry, off, wet, dry, off, wet, ...), each from a fresh
+`Simulation` whose JIT compilation happens before the clock starts; the table gives the median
+over the rounds and its ratio to dry, with the rounds' spread as the noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fluidsweep.bench.dem import SOFT_DT, SOFT_E, contacts_per_particle, lattice, scene_for, width_for
+from fluidsweep.bench.tables import markdown, write_csv
+from fluidsweep.dem.state import DemState
+from fluidsweep.engine import Simulation
+from fluidsweep.scene import Scene
+
+RADIUS = 5.0e-4
+DENSITY = 2600.0
+VARIANTS = {"dry": None, "off": 0.0, "wet": 0.07}  # variant -> liquid.surface_tension
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n", type=int, default=2000, help="particles")
+    p.add_argument("--steps", type=int, default=5000, help="timed steps per variant and round")
+    p.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
+    p.add_argument("--settle-time", type=float, default=0.1, help="dry settling before timing, s")
+    p.add_argument("--out", default="bench-results/effects", help="folder for the CSV and MD")
+
+
+def variant_scene(n: int, surface_tension: float | None) -> Scene:
+    """The `bench dem` collapse scene, dry (None) or with a [liquid] table of this surface tension."""
+    base = scene_for(n, width_for(n), SOFT_E, 0.9, SOFT_DT)
+    if surface_tension is None:
+        return base
+    return Scene.from_dict(base.to_dict(), {"liquid.surface_tension": surface_tension})
+
+
+def settled_bed(n: int, settle_time: float, work: Path) -> np.ndarray:
+    x0, _ = lattice(n, width_for(n), work)
+    sim = Simulation(variant_scene(n, None), DemState.new(x0, np.zeros_like(x0), RADIUS, DENSITY))
+    sim.advance(round(settle_time / SOFT_DT))
+    return sim.state.x.copy()
+
+
+def time_variant(n: int, surface_tension: float | None, x: np.ndarray, steps: int) -> dict:
+    sim = Simulation(variant_scene(n, surface_tension),
+                     DemState.new(x.copy(), np.zeros_like(x), RADIUS, DENSITY))
+    t0 = time.perf_counter()
+    sim.advance(steps)
+    elapsed = time.perf_counter() - t0
+    s = sim.state
+    return {
+        "step_time_us": 1e6 * elapsed / steps,
+        "pairs_per_particle": 2.0 * len(s.pairs) / s.n,
+        "contacts_per_particle": contacts_per_particle(s),
+        "bridges_per_particle": 2.0 * np.count_nonzero(s.hist[:, 3]) / s.n if s.hist.shape[1] > 3 else 0.0,
+        "effects": "+".join(sim.scene.effects),
+    }
+
+
+COLUMNS = {
+    "variant": "variant", "effects": "effects", "step_time_us": "step time (us, median)",
+    "spread_percent": "spread over rounds (%)", "ratio_to_dry": "ratio to dry",
+    "pairs_per_particle": "listed pairs/particle", "contacts_per_particle": "contacts/particle",
+    "bridges_per_particle": "bridges/particle",
+}
+
+
+def main(args) -> int:
+    import tempfile
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="fluidsweep-bench-effects-") as tmp:
+        x = settled_bed(args.n, args.settle_time, Path(tmp))
+    samples: dict[str, list[dict]] = {v: [] for v in VARIANTS}
+    for r in range(args.rounds):
+        for variant, gamma in VARIANTS.items():
+            m = time_variant(args.n, gamma, x, args.steps)
+            samples[variant].append(m)
+            print(f"round {r + 1}/{args.rounds} {variant:4s}: {m['step_time_us']:8.1f} us/step", flush=True)
+    rows = []
+    for variant, runs in samples.items():
+        times = [m["step_time_us"] for m in runs]
+        med = statistics.median(times)
+        rows.append({"variant": variant, **runs[-1], "step_time_us": med,
+                     "spread_percent": 100.0 * (max(times) - min(times)) / med})
+    dry = rows[0]["step_time_us"]
+    for row in rows:
+        row["ratio_to_dry"] = row["step_time_us"] / dry
+        row["n"], row["steps"], row["rounds"] = args.n, args.steps, args.rounds
+    table = markdown(rows, COLUMNS)
+    write_csv(out / "effects.csv", rows)
+    (out / "effects.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (out / "effects.md").write_text(table + "\n")
+    print(f"\n{args.n} particles, {args.steps} steps x {args.rounds} rounds per variant\n{table}\n"
+          f"written: {out / 'effects.csv'}, {out / 'effects.md'}")
+    return 0
