@@ -199,9 +199,11 @@ def auto_time_step(
     """dt = dt_safety * min(T_R, t_c(speed) / 5, dt_lub): at the default safety 0.2, at least 25
     steps per collision at `speed`, 1/5 of the Rayleigh time and, in a wet scene, 1/5 of the
     explicit stability limit of the lubrication damper at the asperity floor, dt_lub = 2 m* / c_n(S_o)
-    (PHYSICS.md 5). The margin covers a particle held by several bridges at once: k equal dampers
-    on one particle are stable while k c dt / m* stays below about 2, here up to k = 5 at once at
-    S_o. Returns dt and the bounds used."""
+    (PHYSICS.md 5). The margin covers particles held by several bridges at once: with every bridge
+    at S_o the velocity update is stable while dt c_n lambda / m < 2, lambda the largest eigenvalue
+    of the bridge network's normal-projected graph Laplacian; dt_safety 0.2 allows lambda up to 10,
+    and a close-packed triangular layer (6 bridges per particle) has lambda = 6. Returns dt and the
+    bounds used."""
     b = material.time_step_bounds(speed)
     bound = min(b["rayleigh_time"], b["hertz_contact_time"] / STEPS_PER_CONTACT)
     if liquid is not None:
