@@ -1,0 +1,113 @@
+"""Void fraction, the gas forces on particles and their reaction on the gas (PHYSICS.md 6).
+
+Grid: nx x ny cells of dx x dy and depth T (the box's thickness); fields as in `fluidsweep.gas`:
+eps and p at centres (ny, nx), u_x on x faces (ny, nx + 1), u_y on y faces (ny + 1, nx). Particles
+couple to the centres (eps) and to the interior faces (u, grad p) through the bilinear weights of
+`fluidsweep.coupling.mapping`; the boundary faces, whose velocities the boundary conditions fix,
+receive nothing.
+
+Per DEM step (`particle_gas_forces`): each particle gets F = K (u - v) - V_p grad p, K from the drag
+law at its interpolated eps and slip (eq 2-20) and grad p the pressure gradient at its position
+(the force that goes with the eps grad p form of eq 2-28, "model A"). Per gas step
+(`gas_coefficients`): the semi-implicit reaction on the gas, -K_f (u_f - vbar_f) on face f with
+K_f = sum_i w_if K_i / (dx dy T) and K_f vbar_f = sum_i w_if K_i v_i / (dx dy T), whose total over
+the faces is exactly minus the total drag on the particles at the same velocities.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from fluidsweep.coupling.mapping import gather, node_sets, scatter, weights
+from fluidsweep.physics.drag import particle_drag_coefficient
+
+
+@njit(cache=True)
+def void_fraction(x, radius, nx, ny, dx, dy, depth, floor):
+    """eps = 1 - sum_i w_i V_i / (dx dy T) at the cell centres, clipped below at `floor`.
+
+    Returns (eps (ny, nx), number of cells clipped)."""
+    solid = np.zeros((ny, nx))
+    (x0, y0, mx, my), _, _ = node_sets(nx, ny, dx, dy)
+    for p in range(x.shape[0]):
+        i, j, wx, wy = weights(x[p, 0], x[p, 1], x0, y0, dx, dy, mx, my)
+        scatter(solid, i, j, wx, wy, 4.0 / 3.0 * math.pi * radius[p] ** 3)
+    eps = np.empty((ny, nx))
+    cell = dx * dy * depth
+    hits = 0
+    for j in range(ny):
+        for i in range(nx):
+            e = 1.0 - solid[j, i] / cell
+            if e < floor:
+                e = floor
+                hits += 1
+            eps[j, i] = e
+    return eps, hits
+
+
+def particle_fields(p, ux, uy, dx, dy):
+    """The fields particles sample, on their node sets: u_x and dp/dx on the interior x faces,
+    u_y and dp/dy on the interior y faces (contiguous copies, fixed between gas steps)."""
+    return (np.ascontiguousarray(ux[:, 1:-1]), np.ascontiguousarray(np.diff(p, axis=1) / dx),
+            np.ascontiguousarray(uy[1:-1, :]), np.ascontiguousarray(np.diff(p, axis=0) / dy))
+
+
+@njit(cache=True)
+def particle_gas_forces(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law, f, k_out):
+    """Add drag K (u - v) and the pressure-gradient force -V_p grad p to f; K of each particle to k_out.
+
+    eps (ny, nx); ux_in, gpx (ny, nx - 1); uy_in, gpy (ny - 1, nx): see `particle_fields`. The gas
+    has no velocity along z, so the drag there is -K v_z.
+    """
+    ny, nx = eps.shape
+    (cx0, cy0, cnx, cny), (fx0, fy0, fnx, fny), (gx0, gy0, gnx, gny) = node_sets(nx, ny, dx, dy)
+    for p in range(x.shape[0]):
+        xp = x[p, 0]
+        yp = x[p, 1]
+        i, j, wx, wy = weights(xp, yp, cx0, cy0, dx, dy, cnx, cny)
+        e = gather(eps, i, j, wx, wy)
+        i, j, wx, wy = weights(xp, yp, fx0, fy0, dx, dy, fnx, fny)
+        u = gather(ux_in, i, j, wx, wy)
+        dpx = gather(gpx, i, j, wx, wy)
+        i, j, wx, wy = weights(xp, yp, gx0, gy0, dx, dy, gnx, gny)
+        w = gather(uy_in, i, j, wx, wy)
+        dpy = gather(gpy, i, j, wx, wy)
+        sx = u - v[p, 0]
+        sy = w - v[p, 1]
+        sz = -v[p, 2]
+        slip = math.sqrt(sx * sx + sy * sy + sz * sz)
+        r = radius[p]
+        k = particle_drag_coefficient(e, slip, r, rho_g, mu_g, law)
+        vol = 4.0 / 3.0 * math.pi * r**3
+        f[p, 0] += k * sx - vol * dpx
+        f[p, 1] += k * sy - vol * dpy
+        f[p, 2] += k * sz
+        k_out[p] = k
+
+
+@njit(cache=True)
+def gas_coefficients(x, v, k, nx, ny, dx, dy, depth):
+    """The semi-implicit drag on the gas per unit volume: (K_x, KV_x) on the x faces (ny, nx + 1) and
+    (K_y, KV_y) on the y faces (ny + 1, nx), zero on the boundary faces; the gas momentum source on
+    face f is -(K_f u_f - KV_f)."""
+    kx = np.zeros((ny, nx + 1))
+    kvx = np.zeros((ny, nx + 1))
+    ky = np.zeros((ny + 1, nx))
+    kvy = np.zeros((ny + 1, nx))
+    _, (fx0, fy0, fnx, fny), (gx0, gy0, gnx, gny) = node_sets(nx, ny, dx, dy)
+    inv = 1.0 / (dx * dy * depth)
+    # interior faces are the views kx[:, 1:nx] and ky[1:ny, :]
+    kx_in = kx[:, 1:nx]
+    kvx_in = kvx[:, 1:nx]
+    ky_in = ky[1:ny, :]
+    kvy_in = kvy[1:ny, :]
+    for p in range(x.shape[0]):
+        kp = k[p] * inv
+        i, j, wx, wy = weights(x[p, 0], x[p, 1], fx0, fy0, dx, dy, fnx, fny)
+        scatter(kx_in, i, j, wx, wy, kp)
+        scatter(kvx_in, i, j, wx, wy, kp * v[p, 0])
+        i, j, wx, wy = weights(x[p, 0], x[p, 1], gx0, gy0, dx, dy, gnx, gny)
+        scatter(ky_in, i, j, wx, wy, kp)
+        scatter(kvy_in, i, j, wx, wy, kp * v[p, 1])
+    return kx, kvx, ky, kvy
