@@ -22,6 +22,7 @@ BENCHES = {
     "dem": ("dem", "particle-steps per second of dry Hertz-Mindlin beds, beside LIGGGHTS"),
     "accuracy": ("accuracy", "error against wall time for dt_safety and stiffness_scale"),
     "effects": ("effects", "cost of a DEM step dry, with the bridge code off, and wet"),
+    "wet-collision": ("wet_collision", "critical speed of a bridged head-on pair beside the energy balance"),
 }
 
 
@@ -157,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("what", choices=sorted(BENCHES), help="which benchmark")
     b.add_argument("options", nargs=argparse.REMAINDER, help="its options (fluidsweep bench WHAT -h)")
     b.set_defaults(func=_cmd_bench)
+    from fluidsweep.sweep.cli import add_regime_map_parser, add_sweep_parser
+
+    add_sweep_parser(sub)
+    add_regime_map_parser(sub)
     return parser
 
 

@@ -33,6 +33,10 @@ def _non_negative(v):
     return None if v >= 0 else "must be >= 0"
 
 
+def _fraction(v):
+    return None if 0 < v <= 1 else "must lie in (0, 1]: a fraction of the stability bound"
+
+
 def _restitution(v):
     return None if 0 < v <= 1 else "must lie in (0, 1]; 1 is elastic, glass beads are about 0.9"
 
@@ -112,7 +116,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "numerics": {
         "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
-        "dt_safety": (NUMBER, 0.2, _positive, "fraction of the stability bound used by auto dt"),
+        "dt_safety": (NUMBER, 0.2, _fraction, "fraction of the stability bound used by auto dt"),
         "stiffness_scale": (NUMBER, 1.0, _positive, "factor on E (softening); auto dt follows"),
         "gas_substeps": (int, 1, _positive, "DEM steps per gas step"),
         "neighbor_skin": (NUMBER, 0.1, _positive, "Verlet skin as a fraction of the diameter"),
@@ -229,6 +233,10 @@ def _check_consistency(s: dict[str, Any]) -> None:
         _check_positions(pos, radius, d)
     elif p["count"] is None:
         raise SceneError("particles.count is required unless particles.positions is given")
+    elif p["count"] > 0:
+        from fluidsweep.dem.fill import lattice_geometry
+
+        lattice_geometry(p["count"], radius, d["width"], d["height"], d["thickness"])
     if vel is not None:
         if pos is None:
             raise SceneError("particles.velocities needs particles.positions (one per particle)")

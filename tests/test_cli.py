@@ -81,6 +81,7 @@ def test_default_out_is_runs_name(tmp_path, capsys, monkeypatch):
         (["run", "test-bed", "--set", "liquid.surface_tension=-0.01"], "liquid.surface_tension"),
         (["run", "test-bed", "--set", "liquid.contact_angle=2.0"], "pi/2"),
         (["run", "test-bed", "--set", "numerics.dt=1.0"], "stability bound"),
+        (["run", "test-bed", "--set", "particles.count=5000"], "at most"),
     ],
 )
 def test_bad_input_exits_2(tmp_path, capsys, argv, needle):

@@ -237,8 +237,8 @@ def test_count_too_large_for_the_lattice():
     assert fit == 9 * 18  # 9 columns of 1.03 mm in 10 mm; 18 rows of 1.1 mm in 20 mm
     x = initial_state(Scene.from_dict(scene_with(particles={"count": fit}))).x
     assert len(x) == fit and x[:, 1].max() + R <= BOX["height"]
-    with pytest.raises(SceneError) as info:
-        initial_state(Scene.from_dict(scene_with(particles={"count": fit + 1})))
+    with pytest.raises(SceneError) as info:  # refused when the scene is read, before any run
+        Scene.from_dict(scene_with(particles={"count": fit + 1}))
     message = str(info.value)
     assert "particles.count" in message and "domain.height" in message
     assert f"at most {fit} particles fit" in message

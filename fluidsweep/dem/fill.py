@@ -14,12 +14,9 @@ GAP_Y = 0.10  # 10 % between rows
 JITTER = 0.45  # largest perturbation as a fraction of the gap: keeps spheres apart
 
 
-def lattice(count: int, radius: float, width: float, height: float, thickness: float, seed: int):
-    """Centres of `count` spheres on a perturbed lattice filling the box from the floor up.
-
-    Columns along x, layers along z (one layer when the box is less than two diameters thick),
-    rows along y; each centre moves by up to 45 % of the gap in x and y.
-    """
+def lattice_geometry(count: int, radius: float, width: float, height: float, thickness: float):
+    """(columns, layers, pitches ax, ay, az) of the lattice for `count` spheres; SceneError when the
+    box cannot hold them (the scene checks this before anything is written)."""
     d = 2.0 * radius
     nx = int(np.floor(width / ((1 + GAP_X) * d)))
     nz = max(1, int(np.floor(thickness / ((1 + GAP_X) * d))))
@@ -38,6 +35,18 @@ def lattice(count: int, radius: float, width: float, height: float, thickness: f
             f"domain.height is {height:.4g} m; at most {fit} particles fit; raise the height or "
             "lower the count"
         )
+    return nx, nz, ax, ay, az
+
+
+def lattice(count: int, radius: float, width: float, height: float, thickness: float, seed: int):
+    """Centres of `count` spheres on a perturbed lattice filling the box from the floor up.
+
+    Columns along x, layers along z (one layer when the box is less than two diameters thick),
+    rows along y; each centre moves by up to 45 % of the gap in x and y.
+    """
+    d = 2.0 * radius
+    nx, nz, ax, ay, az = lattice_geometry(count, radius, width, height, thickness)
+    per_row = nx * nz
     rng = np.random.default_rng(seed)
     k = np.arange(count)
     row, rest = np.divmod(k, per_row)

@@ -178,7 +178,9 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt):
     h <= h_c = R (0.62 theta + 0.99) Vhat^0.34 (eq 2-17, R the harmonic mean radius); after
     rupture the pair is dry until it touches again. While it lasts it adds, along n, the capillary
     pull F_c(h) (eqs 2-15, 2-16) and the normal lubrication -c_n(h) v_n (eq 2-18), and the
-    tangential lubrication -c_t(h) v_t (eq 2-19) with its torque, h floored at S_o in both.
+    tangential lubrication -c_t(h) v_t (eq 2-19) with its torque, h floored at S_o in both. The
+    normal damper acts on the pair's velocity at the end of the step (c_n / (1 + c_n dt / 2 m*)):
+    Crank-Nicolson for the pair, so the lubrication loss is second order in dt.
     bp is `Liquid.bridge_params()`: gamma, mu_l, S_o, h_c / R, A, B, C.
 
     The Verlet list must reach R_a + R_b + h_c + skin so that a bridge cannot leave it unseen.
@@ -239,7 +241,12 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt):
         ly = -c_t * (vcy - vn * ny)
         lz = -c_t * (vcz - vn * nz)
         f_n = -capillary_force_fit(h, r_bridge, gamma, fa, fb, fc)
-        f_n -= lubrication_normal_coefficient(h, r_bridge, mu_l, s_o) * vn
+        # the damper at the end-of-step velocity of the closing half kick (implicit for the
+        # pair): c / (1 + c dt / (2 m*)), so that the per-step decay is (1 - b/2) / (1 + b/2),
+        # b = c dt / m*, second order and stable for any b, instead of the explicit 1 - b
+        c_n = lubrication_normal_coefficient(h, r_bridge, mu_l, s_o)
+        m_pair = mass[a] * mass[b] / (mass[a] + mass[b])
+        f_n -= c_n / (1.0 + 0.5 * c_n * dt / m_pair) * vn
         _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx + f_n * nx + lx, fy + f_n * ny + ly,
                   fz + f_n * nz + lz, ftx + lx, fty + ly, ftz + lz)
     return worst, who, contacts, formed, ruptured

@@ -1,0 +1,126 @@
+"""A case on disk, and the default way to run one: a `fluidsweep run` subprocess on a Dask worker.
+
+Layout: `DIR/cases/<hash>/` with `scene.toml` (the resolved scene), `case.json` (the swept values
+that made it), `run.log` (the run's stdout and stderr) and the run directory `fluidsweep run`
+writes there. A case is complete only when its `summary.json` says status "ok" for the same scene
+hash: a run that was killed says "running", a failed one "failed", and a directory left by a
+different scene never counts.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from fluidsweep.io.files import write_json, write_text
+from fluidsweep.sweep.study import Case
+
+# statuses of a case record; "ok" is the only complete one
+OK, FAILED, TIMEOUT, PENDING = "ok", "failed", "timeout", "pending"
+LOG_TAIL_LINES = 5
+KILL_GRACE_S = 10.0  # after SIGTERM on timeout, before SIGKILL
+
+
+def case_dir(out: str | Path, case_id: str) -> Path:
+    return Path(out) / "cases" / case_id
+
+
+def read_summary(directory: Path) -> dict | None:
+    try:
+        return json.loads((directory / "summary.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def is_complete(directory: Path, case_id: str) -> bool:
+    """True when the run directory holds an "ok" summary of this very scene."""
+    summary = read_summary(directory)
+    return bool(summary) and summary.get("status") == OK and summary.get("scene_hash") == case_id
+
+
+def prepare(out: str | Path, case: Case) -> Path:
+    """Create the case directory with its scene.toml and case.json (the swept values)."""
+    directory = case_dir(out, case.case_id)
+    directory.mkdir(parents=True, exist_ok=True)
+    write_text(directory / "scene.toml", case.scene.to_toml())
+    write_json(directory / "case.json", {"case_id": case.case_id, "params": case.params})
+    return directory
+
+
+@dataclass(frozen=True)
+class Task:
+    """What a worker needs to run one case attempt; plain data, so it travels to any worker."""
+
+    case_id: str
+    directory: str
+    ranks: int = 1
+    mpiexec: str = "mpiexec -n {ranks}"
+    timeout_s: float | None = None
+    attempt: int = 1
+
+    @property
+    def log(self) -> Path:
+        return Path(self.directory) / "run.log"
+
+    def command(self) -> list[str]:
+        """`fluidsweep run <case>/scene.toml --out <case> --quiet`, under the MPI launcher if ranks > 1."""
+        run = [sys.executable, "-m", "fluidsweep.cli", "run"]
+        run += [str(Path(self.directory) / "scene.toml"), "--out", self.directory, "--quiet"]
+        if self.ranks > 1:
+            return shlex.split(self.mpiexec.format(ranks=self.ranks)) + run
+        return run
+
+
+def run_subprocess(task: Task) -> dict:
+    """Run one case attempt as a subprocess; return its outcome (status, error, returncode, wall time).
+
+    stdout and stderr go to the case's run.log (appended, one header per attempt). The child stays
+    in the caller's process group, so Ctrl-C or a kill of the study's group stops running cases too.
+    On timeout it gets SIGTERM (an MPI launcher passes it on to its ranks), then SIGKILL after
+    KILL_GRACE_S.
+    """
+    command = task.command()
+    start = time.perf_counter()
+    with open(task.log, "a") as log:
+        log.write(f"# attempt {task.attempt}: {shlex.join(command)}\n")
+        log.flush()
+        proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        try:
+            code = proc.wait(timeout=task.timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            try:
+                proc.wait(timeout=KILL_GRACE_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            log.write(f"# killed after the timeout of {task.timeout_s:g} s\n")
+            return outcome(task, TIMEOUT, f"timed out after {task.timeout_s:g} s", None, start)
+    if code == 0:
+        return outcome(task, OK, None, code, start)
+    return outcome(task, FAILED, f"exit code {code}: {log_tail(task.log)}", code, start)
+
+
+def outcome(task: Task, status: str, error: str | None, returncode: int | None, start: float) -> dict:
+    return {
+        "status": status,
+        "error": error,
+        "returncode": returncode,
+        "attempt_wall_s": time.perf_counter() - start,
+        "task": asdict(task),
+    }
+
+
+def log_tail(path: Path, lines: int = LOG_TAIL_LINES) -> str:
+    """The last non-comment lines of a log, joined: the error a run printed before it stopped."""
+    try:
+        text = path.read_text(errors="replace").splitlines()
+    except FileNotFoundError:
+        return "(no log)"
+    kept = [line for line in text if line.strip() and not line.startswith("# ")]
+    return " | ".join(kept[-lines:]) or "(empty log)"

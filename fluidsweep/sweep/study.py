@@ -1,0 +1,269 @@
+"""The study file (DESIGN.md "Study file"): read, checked, and expanded into cases.
+
+A study file is TOML data, never executed. It names a base scene, overrides applied to every case
+(`[set]`), the lists whose cartesian product gives the cases (`[sweep]`), how cases run
+(`[execution]`), the numbers' inputs (`[numbers]`) and the SLURM options (`[slurm]`). Every case
+is a fully resolved `Scene`; its identity is `Scene.hash()`, so a case's directory depends only on
+the physics it runs, not on how the study spelled it.
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fluidsweep.scene import Scene, SceneError, builtin_scenes
+
+
+class StudyError(SceneError):
+    """A study file that cannot be run; the message names the key and the fix."""
+
+
+def _int_at_least(low):
+    def check(v):
+        return None if v >= low else f"must be an integer >= {low}"
+
+    return check
+
+
+def _positive(v):
+    return None if v > 0 else "must be > 0"
+
+
+def _fraction(v):
+    return None if 0 < v < 1 else "must lie in (0, 1)"
+
+
+def _walltime(v):
+    parts = v.replace("-", ":").split(":")
+    return None if all(p.isdigit() for p in parts) and len(parts) <= 4 else 'must look like "HH:MM:SS"'
+
+
+def _strings(v):
+    return None if all(isinstance(s, str) for s in v) else "must be a list of strings"
+
+
+def _mpi_command(v):
+    return None if "{ranks}" in v else 'must contain "{ranks}", e.g. "mpiexec -n {ranks}"'
+
+
+NUMBER = (int, float)
+# table -> key -> (type, default, check, doc); the same shape as the scene's schema
+OPTIONS: dict[str, dict[str, tuple]] = {
+    "sweep": {
+        "mode": (str, "grid", None, '"grid" (every combination) or "adaptive" (bisect the transition)'),
+        "refine": (str, "liquid.surface_tension", None, "adaptive: the key bisected in log scale"),
+        "metric": (str, "mixing_rate_per_s", None, "adaptive: the summary metric compared with dry"),
+        "threshold": (NUMBER, 0.5, _fraction, "adaptive: cohesive when metric / metric_dry < this"),
+        "tolerance": (NUMBER, 0.1, _positive, "adaptive: stop when hi / lo - 1 <= this (Ca_g ratio)"),
+        "max_refinements": (int, 12, _int_at_least(1), "adaptive: most bisection cases per line"),
+    },
+    "execution": {
+        "ranks_per_case": (int, 1, _int_at_least(1), "MPI ranks per case; > 1 runs under mpiexec"),
+        "retries": (int, 1, _int_at_least(0), "reruns of a failed case"),
+        "timeout_s": (NUMBER, None, _positive, "wall-clock limit of one case attempt, s"),
+        "mpiexec": (str, "mpiexec -n {ranks}", _mpi_command, "MPI launcher; {ranks} is replaced"),
+    },
+    "numbers": {
+        "voidage": (NUMBER, 0.4, _fraction, "eps of the numbers (PHYSICS.md 9: dry eps_mf, else 0.4)"),
+    },
+    "slurm": {
+        "queue": (str, None, None, "partition (#SBATCH -p)"),
+        "account": (str, None, None, "account to charge (#SBATCH --account)"),
+        "walltime": (str, "01:00:00", _walltime, "job time limit (#SBATCH -t)"),
+        "cores": (int, None, _int_at_least(1), "cores per job (default: ranks_per_case x 4)"),
+        "memory": (str, "8GB", None, "memory per job, e.g. 8GB"),
+        "jobs": (int, 1, _int_at_least(1), "worker jobs (--slurm) or nodes (the allocation script)"),
+        "setup": (list, [], _strings, 'shell lines before the work, e.g. ["module load openmpi"]'),
+    },
+}
+TOP_LEVEL = {"name", "scene", "set"} | set(OPTIONS)
+MODES = ("grid", "adaptive")
+
+
+def _unknown(kind: str, name: str, known) -> StudyError:
+    close = difflib.get_close_matches(name, list(known), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return StudyError(f"unknown {kind} {name!r}{hint}; known: {', '.join(sorted(known))}")
+
+
+def _flatten(table: dict, where: str) -> dict[str, Any]:
+    """Dotted keys: `"run.seed" = 1` and `run.seed = 1` (a nested TOML table) mean the same."""
+    out = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            for sub, v in value.items():
+                if isinstance(v, dict):
+                    raise StudyError(f"{where}: {key}.{sub} is a table; write scene keys as table.key")
+                out[f"{key}.{sub}"] = v
+        else:
+            out[key] = value
+    return out
+
+
+def _check(where: str, value, typ, check):
+    if isinstance(value, bool) or not isinstance(value, typ):
+        names = {int: "an integer", str: "a string", list: "a list"}
+        want = "a number" if typ is NUMBER else names.get(typ, typ.__name__)
+        raise StudyError(f"{where} = {value!r}: expected {want}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise StudyError(f"{where} = {value!r}: must be a finite number")
+    problem = check(value) if check is not None else None
+    if problem:
+        raise StudyError(f"{where} = {value!r}: {problem}")
+    return value
+
+
+def check_options(table: str, given: dict) -> dict[str, Any]:
+    """The options of one table of the study file, checked, with defaults filled in."""
+    keys = OPTIONS[table]
+    out = {}
+    for key, value in given.items():
+        if key not in keys:
+            error = _unknown(f"key in [{table}]", key, keys)
+            if table == "sweep":  # most likely a scene key without its table
+                error = StudyError(f'{error}; swept scene keys are written table.key, e.g. "run.seed"')
+            raise error
+        out[key] = _check(f"{table}.{key}", value, keys[key][0], keys[key][2])
+    for key, (_, default, _, _) in keys.items():
+        out.setdefault(key, list(default) if isinstance(default, list) else default)
+    return out
+
+
+@dataclass(frozen=True)
+class Case:
+    """One case: the swept values that make it (`params`) and its resolved scene."""
+
+    params: dict[str, Any]
+    scene: Scene
+
+    @property
+    def case_id(self) -> str:
+        return self.scene.hash()
+
+
+@dataclass
+class Study:
+    """A checked study file. `cases()` expands it; `case(params)` builds one case of it."""
+
+    name: str
+    scene: str
+    fixed: dict[str, Any]
+    sweep: dict[str, list]
+    options: dict[str, dict[str, Any]]
+    source: str = ""
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Study:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise StudyError(f"study {str(path)!r}: no such file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise StudyError(f"{path}: not valid TOML: {exc}") from None
+        try:
+            return cls.from_dict(data, base_dir=path.parent, default_name=path.stem, source=str(path))
+        except SceneError as exc:
+            raise StudyError(f"{path}: {exc}") from None
+
+    @classmethod
+    def from_dict(
+        cls, data: dict, base_dir: str | Path = ".", default_name: str = "study", source: str = ""
+    ) -> Study:
+        for key, value in data.items():
+            if key not in TOP_LEVEL:
+                raise _unknown("top-level key or table", key, TOP_LEVEL)
+            if key in OPTIONS or key == "set":
+                if not isinstance(value, dict):
+                    raise StudyError(f"[{key}] must be a table")
+        name = _check("name", data.get("name", default_name), str, None)
+        if "scene" not in data:
+            raise StudyError(
+                'scene is required: add `scene = "thesis-bed"` (a built-in name, or a path relative '
+                "to the study file) at the top"
+            )
+        scene = _check("scene", data["scene"], str, None)
+        relative = Path(base_dir) / scene
+        if relative.is_file():
+            scene = str(relative.resolve())
+        elif scene not in builtin_scenes():
+            raise StudyError(
+                f"scene = {scene!r}: no file {str(relative)!r} and no built-in scene of that name; "
+                f"built-in scenes: {', '.join(builtin_scenes())}"
+            )
+        fixed = _flatten(data.get("set", {}), "[set]")
+        raw_sweep = _flatten(data.get("sweep", {}), "[sweep]")
+        sweep = {k: v for k, v in raw_sweep.items() if "." in k}
+        options = {t: check_options(t, data.get(t, {}) if t != "sweep" else {}) for t in OPTIONS}
+        options["sweep"] = check_options("sweep", {k: v for k, v in raw_sweep.items() if "." not in k})
+        study = cls(name, scene, fixed, sweep, options, source)
+        study._validate()
+        return study
+
+    def _validate(self) -> None:
+        mode = self.options["sweep"]["mode"]
+        if mode not in MODES:
+            raise StudyError(f"sweep.mode = {mode!r}: must be one of {', '.join(map(repr, MODES))}")
+        for key, values in self.sweep.items():
+            where = f'[sweep] "{key}"'
+            if not isinstance(values, list) or not values:
+                raise StudyError(f"{where} = {values!r}: give a non-empty list of values, e.g. [0.1, 0.2]")
+            if key in self.fixed:
+                raise StudyError(f'"{key}" is in both [set] and [sweep]; keep it in one of them')
+        try:
+            Scene.from_toml(self.scene, self.fixed)
+        except SceneError as exc:
+            raise StudyError(f"[set]: {exc}") from None
+        for key, values in self.sweep.items():
+            for value in values:  # each value on its own, so the message names the one at fault
+                try:
+                    Scene.from_toml(self.scene, {**self.fixed, key: value})
+                except SceneError as exc:
+                    raise StudyError(f'[sweep] "{key}" value {value!r}: {exc}') from None
+        if mode == "adaptive":
+            self._validate_adaptive()
+        self.cases()  # every combination resolves, and no two are the same scene
+
+    def _validate_adaptive(self) -> None:
+        refine = self.options["sweep"]["refine"]
+        values = self.sweep.get(refine)
+        if values is None:
+            raise StudyError(
+                f'sweep.mode = "adaptive" refines "{refine}": add `"{refine}" = [low, high]` to [sweep] '
+                "(the starting values of the bisection), or name another key with sweep.refine"
+            )
+        if sum(1 for v in values if isinstance(v, NUMBER) and v > 0) < 2:
+            raise StudyError(
+                f'[sweep] "{refine}" = {values!r}: adaptive mode needs at least two positive values to '
+                "bisect between (the dry case, 0, is added by itself)"
+            )
+        self.case({k: v[0] for k, v in self.sweep.items()} | {refine: 0.0})  # the dry case must resolve
+
+    def case(self, params: dict[str, Any]) -> Case:
+        """The case for swept values `params` (the [set] overrides beneath them)."""
+        try:
+            return Case(dict(params), Scene.from_toml(self.scene, {**self.fixed, **params}))
+        except SceneError as exc:
+            shown = ", ".join(f"{k} = {v!r}" for k, v in params.items())
+            raise StudyError(f"case {shown}: {exc}") from None
+
+    def cases(self) -> list[Case]:
+        """Every combination of the [sweep] lists (in file order), each a resolved case."""
+        keys = list(self.sweep)
+        cases, seen = [], {}
+        for combo in itertools.product(*(self.sweep[k] for k in keys)):
+            case = self.case(dict(zip(keys, combo, strict=True)))
+            if case.case_id in seen:
+                raise StudyError(
+                    f"cases {seen[case.case_id]} and {case.params} resolve to the same scene; "
+                    "remove the duplicate value from [sweep]"
+                )
+            seen[case.case_id] = case.params
+            cases.append(case)
+        return cases
