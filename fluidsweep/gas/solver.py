@@ -1,0 +1,326 @@
+"""One implicit time step of the volume-averaged gas (PHYSICS.md 7; thesis eqs 2-27, 2-28, 3-9 to 3-36).
+
+Equations (rho and mu constant, gravity g along -y; Kuipers/Hoomans "model A"):
+
+    d(eps)/dt + div(eps u) = 0                                                     (2-27)
+    d(eps rho u)/dt + div(eps rho u u) = -eps grad p - K (u - v_s) + div(eps mu grad u) + eps rho g   (2-28)
+
+u is the interstitial gas velocity, K >= 0 the drag coefficient per unit volume (N s/m^4; beta of
+eqs 2-21/2-22 when the coupling supplies it) and v_s the solids velocity. The viscous term is the
+Laplacian form div(eps mu grad u) (the thesis' -div(eps tau_g) without the transpose and dilatation
+parts of tau_g; both vanish for eps = 1 and div u = 0).
+
+Discretisation (finite volumes on the staggered grid of `grid.py`, cell volume V = dx dy T):
+- Continuity per cell: rho (eps - eps_old) V/dt + sum of outward face mass fluxes F = 0, with
+  F = rho eps_f u A, eps_f the mean of the two cells beside the face.
+- Momentum per velocity control volume (centred on its face, spanning two half cells), eq 3-9:
+  convection by first-order upwind in conservative form with the face mass fluxes (a velocity CV's
+  face flux is the mean of the two cell-face fluxes it straddles, so a velocity CV's mass balance is
+  the mean of its two cells'), central diffusion with eps at the CV face (the cell value, or the mean
+  of the four cells at a corner), backward Euler. The diagonal is written as Patankar's
+  a_P = sum a_nb + rho eps_old V/dt + K V (eq 3-16), which equals the conservative form's diagonal
+  wherever the CV's mass balance holds, i.e. at convergence, and stays positive during iterations.
+  Pressure force -eps_f (p_N - p_P) A; drag -K V u on the diagonal and K v_s V in the source
+  (semi-implicit, PHYSICS.md 7); gravity -eps_f rho g V on u_y.
+- SIMPLE (eqs 3-17 to 3-36) with momentum under-relaxation alpha_u (d = eps_f A alpha_u / a_P) and
+  pressure under-relaxation alpha_p (p += alpha_p p'); velocities take the full correction, so after
+  every iteration each cell's mass balance holds to the precision of the direct p' solve.
+- Stopping rule: stop after the iteration in which all three normalised residuals are below `tol`
+  (or at `max_iter`, reported as not converged). Mass: sum over cells of |mass imbalance of u*|
+  divided by the largest of the inflow, the summed |rate of change of gas mass| of the cells and
+  rho max|eps_f u_y| W T. u_x and u_y: sum |a_P u - sum a_nb u_nb - b| at the iterate the
+  iteration starts from, divided by the momentum scale sum |a_P u| + |b| over both components.
+
+Boundaries (thesis Fig 2.5): side walls no-slip (u_x = 0 on x = 0, W; u_y = 0 on the wall, a half
+cell from the nearest u_y, in the wall shear); inlet y = 0: eps u_y = U, u_x = 0; outlet y = H: zero
+gradient (u_y on the outlet face = u_y one face below, shifted uniformly so that the outflow equals
+the inflow minus the rate of change of the gas volume; no shear on u_x). Pressure reference: the
+mean pressure of the top cell row is 0 (the thesis fixes it at the inlet instead; only differences
+enter the physics).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
+from fluidsweep.gas.linear import pressure_correction, rb_gauss_seidel, residual_sums
+
+
+class GasNotConverged(RuntimeError):
+    """SIMPLE reached its iteration cap (raised only with SimpleControls(raise_on_failure=True))."""
+
+
+class GasDiverged(RuntimeError):
+    """A gas field became NaN or infinite; the state is left as it was before the step."""
+
+
+@dataclass(frozen=True)
+class GasProperties:
+    density: float  # rho_g, kg/m^3
+    viscosity: float  # mu_g, Pa s
+    inlet_velocity: float  # U, superficial (eps u_y at the inlet), m/s
+    gravity: float = 9.81  # g along -y, m/s^2
+
+
+@dataclass(frozen=True)
+class SimpleControls:
+    alpha_u: float = 0.7  # momentum under-relaxation
+    alpha_p: float = 0.3  # pressure under-relaxation
+    tol: float = 1e-6  # normalised residuals (mass, u_x, u_y) to stop at
+    max_iter: int = 200
+    momentum_sweeps: int = 4  # red-black Gauss-Seidel sweeps per component per SIMPLE iteration
+    raise_on_failure: bool = False
+
+    def __post_init__(self):
+        if not (0 < self.alpha_u <= 1 and 0 < self.alpha_p <= 1):
+            raise ValueError("under-relaxation factors must lie in (0, 1]")
+        if self.tol <= 0 or self.max_iter < 1 or self.momentum_sweeps < 1:
+            raise ValueError("tol must be positive, max_iter and momentum_sweeps at least 1")
+
+
+@dataclass
+class StepReport:
+    converged: bool
+    iterations: int
+    mass_residual: float
+    ux_residual: float
+    uy_residual: float
+    tol: float
+    history: list = field(default_factory=list, repr=False)  # (mass, ux, uy) per iteration
+
+    @property
+    def message(self) -> str:
+        verdict = "converged" if self.converged else "did NOT converge"
+        return (f"SIMPLE {verdict} in {self.iterations} iterations: normalised residuals mass "
+                f"{self.mass_residual:.2e}, u_x {self.ux_residual:.2e}, u_y {self.uy_residual:.2e} "
+                f"(tolerance {self.tol:.1e})")
+
+
+@njit(cache=True, error_model="numpy")
+def mass_fluxes(ux, uy, ex, ey, rho, ax, ay):
+    """Face mass fluxes F = rho eps_f u A (kg/s) on the x faces and the y faces."""
+    return rho * ex * ux * ax, rho * ey * uy * ay
+
+
+@njit(cache=True, error_model="numpy")
+def ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu, rho_dt, dx, dy, depth):
+    """Coefficients of eq 3-9 for u_x on the interior x faces (columns 1..nx-1), without pressure.
+
+    Returns (a_e, a_w, a_n, a_s, a_p, b), each (ny, nx+1). rho_dt is rho/dt (0 for a steady solve).
+    """
+    ny, nx1 = fx.shape
+    nx = nx1 - 1
+    ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
+    a_e = np.zeros((ny, nx1))
+    a_w = np.zeros((ny, nx1))
+    a_n = np.zeros((ny, nx1))
+    a_s = np.zeros((ny, nx1))
+    a_p = np.ones((ny, nx1))
+    b = np.zeros((ny, nx1))
+    for j in range(ny):
+        for i in range(1, nx):
+            f_e = 0.5 * (fx[j, i] + fx[j, i + 1])
+            f_w = 0.5 * (fx[j, i - 1] + fx[j, i])
+            f_n = 0.5 * (fy[j + 1, i - 1] + fy[j + 1, i])
+            f_s = 0.5 * (fy[j, i - 1] + fy[j, i])
+            a_e[j, i] = mu * eps[j, i] * ax / dx + max(-f_e, 0.0)
+            a_w[j, i] = mu * eps[j, i - 1] * ax / dx + max(f_w, 0.0)
+            wall = 0.0  # coefficients of boundary values u_x = 0 (they enter a_P only)
+            if j + 1 < ny:
+                e_n = 0.25 * (eps[j, i - 1] + eps[j, i] + eps[j + 1, i - 1] + eps[j + 1, i])
+                a_n[j, i] = mu * e_n * ay / dy + max(-f_n, 0.0)
+            # else: outlet, zero gradient: neither shear nor an upwind neighbour value
+            if j > 0:
+                e_s = 0.25 * (eps[j - 1, i - 1] + eps[j - 1, i] + eps[j, i - 1] + eps[j, i])
+                a_s[j, i] = mu * e_s * ay / dy + max(f_s, 0.0)
+            else:  # inlet: u_x = 0 half a cell below
+                wall += mu * 0.5 * (eps[0, i - 1] + eps[0, i]) * ay / (0.5 * dy) + max(f_s, 0.0)
+            a_t = rho_dt * ex_old[j, i] * vol
+            a_p[j, i] = a_e[j, i] + a_w[j, i] + a_n[j, i] + a_s[j, i] + wall + a_t + kx[j, i] * vol
+            b[j, i] = a_t * ux_old[j, i] + kvx[j, i] * vol
+    return a_e, a_w, a_n, a_s, a_p, b
+
+
+@njit(cache=True, error_model="numpy")
+def uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu, rho_dt, g_rho, dx, dy, depth):
+    """Coefficients of eq 3-9 for u_y on the interior y faces (rows 1..ny-1), without pressure.
+
+    Returns (a_e, a_w, a_n, a_s, a_p, b), each (ny+1, nx); g_rho is rho g (gravity along -y).
+    """
+    ny1, nx = fy.shape
+    ny = ny1 - 1
+    ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
+    a_e = np.zeros((ny1, nx))
+    a_w = np.zeros((ny1, nx))
+    a_n = np.zeros((ny1, nx))
+    a_s = np.zeros((ny1, nx))
+    a_p = np.ones((ny1, nx))
+    b = np.zeros((ny1, nx))
+    for j in range(1, ny):
+        for i in range(nx):
+            f_n = 0.5 * (fy[j, i] + fy[j + 1, i])
+            f_s = 0.5 * (fy[j - 1, i] + fy[j, i])
+            f_e = 0.5 * (fx[j - 1, i + 1] + fx[j, i + 1])
+            f_w = 0.5 * (fx[j - 1, i] + fx[j, i])
+            a_n[j, i] = mu * eps[j, i] * ay / dy + max(-f_n, 0.0)
+            a_s[j, i] = mu * eps[j - 1, i] * ay / dy + max(f_s, 0.0)
+            wall = 0.0  # no-slip walls half a cell away (the wall face fluxes are zero)
+            if i + 1 < nx:
+                e_e = 0.25 * (eps[j - 1, i] + eps[j, i] + eps[j - 1, i + 1] + eps[j, i + 1])
+                a_e[j, i] = mu * e_e * ax / dx + max(-f_e, 0.0)
+            else:
+                wall += mu * 0.5 * (eps[j - 1, i] + eps[j, i]) * ax / (0.5 * dx)
+            if i > 0:
+                e_w = 0.25 * (eps[j - 1, i - 1] + eps[j, i - 1] + eps[j - 1, i] + eps[j, i])
+                a_w[j, i] = mu * e_w * ax / dx + max(f_w, 0.0)
+            else:
+                wall += mu * 0.5 * (eps[j - 1, i] + eps[j, i]) * ax / (0.5 * dx)
+            a_t = rho_dt * ey_old[j, i] * vol
+            a_p[j, i] = a_e[j, i] + a_w[j, i] + a_n[j, i] + a_s[j, i] + wall + a_t + ky[j, i] * vol
+            b[j, i] = a_t * uy_old[j, i] + kvy[j, i] * vol - ey[j, i] * g_rho * vol
+    return a_e, a_w, a_n, a_s, a_p, b
+
+
+@njit(cache=True, error_model="numpy")
+def mass_imbalance(fx, fy, eps, eps_old, rho_dt, vol):
+    """Per cell: rho (eps - eps_old) V/dt + net outward mass flux (kg/s), the negative of b' (eq 3-36)."""
+    ny, nx = eps.shape
+    r = np.empty((ny, nx))
+    for j in range(ny):
+        for i in range(nx):
+            r[j, i] = (rho_dt * (eps[j, i] - eps_old[j, i]) * vol
+                       + fx[j, i + 1] - fx[j, i] + fy[j + 1, i] - fy[j, i])
+    return r
+
+
+def _field(a, shape, name):
+    """a as a float array of the given shape (zeros when None)."""
+    if a is None:
+        return np.zeros(shape)
+    a = np.asarray(a, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"{name} has shape {a.shape}, the grid needs {shape}")
+    return a
+
+
+def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_old=None,
+         K_x=None, K_y=None, Kvs_x=None, Kvs_y=None, controls: SimpleControls | None = None) -> StepReport:
+    """Advance the gas by dt (backward Euler; dt = inf solves the steady problem) with SIMPLE.
+
+    eps (ny, nx) is the void fraction at the new time level, eps_old (default: state.eps) at the old
+    one. K_x (ny, nx+1) and K_y (ny+1, nx) are the drag coefficients per unit volume on the faces
+    (N s/m^4, >= 0, default 0) and Kvs_x, Kvs_y the matching K v_s (N/m^3, default 0); wall, inlet and
+    outlet entries are ignored. With K = 0 and eps = 1 this is incompressible Navier-Stokes.
+
+    On return the state holds the new p, u_x, u_y, eps and eps_old, also when SIMPLE stopped at its
+    cap (then report.converged is False, or GasNotConverged is raised if controls say so). A NaN or
+    infinite field raises GasDiverged and leaves the state unchanged.
+    """
+    controls = controls or SimpleControls()
+    nx, ny = grid.nx, grid.ny
+    xshape, yshape = (ny, nx + 1), (ny + 1, nx)
+    eps = _field(eps, (ny, nx), "eps").copy()
+    eps_old = _field(state.eps if eps_old is None else eps_old, (ny, nx), "eps_old").copy()
+    if not (np.all(eps > 0) and np.all(eps <= 1) and np.all(eps_old > 0) and np.all(eps_old <= 1)):
+        raise ValueError("void fractions must lie in (0, 1]")
+    kx, ky = _field(K_x, xshape, "K_x"), _field(K_y, yshape, "K_y")
+    kvx, kvy = _field(Kvs_x, xshape, "Kvs_x"), _field(Kvs_y, yshape, "Kvs_y")
+    if np.any(kx < 0) or np.any(ky < 0):
+        raise ValueError("drag coefficients K must be >= 0")
+    if not dt > 0:
+        raise ValueError(f"gas time step must be positive, got {dt}")
+
+    rho, mu = props.density, props.viscosity
+    inv_dt = 0.0 if math.isinf(dt) else 1.0 / dt
+    dx, dy, depth, vol = grid.dx, grid.dy, grid.depth, grid.cell_volume
+    ax, ay = dy * depth, dx * depth
+    ex, ey = x_face_average(eps), y_face_average(eps)
+    ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
+    ux_old, uy_old = state.ux, state.uy
+
+    ux, uy, p = ux_old.copy(), uy_old.copy(), state.p.copy()
+    ux[:, 0] = ux[:, -1] = 0.0
+    uy[0] = props.inlet_velocity / ey[0]
+    # Global mass balance fixes the volume flow out of the top: inflow minus d(gas volume)/dt (m^3/s).
+    inflow = props.inlet_velocity * grid.width * depth
+    outflow = inflow - float(np.sum(eps - eps_old)) * vol * inv_dt
+    out_area = ey[-1] * ay
+    flux_ref = rho * max(abs(inflow), float(np.sum(np.abs(eps - eps_old))) * vol * inv_dt, 1e-300)
+
+    alpha_u, alpha_p = controls.alpha_u, controls.alpha_p
+    history = []
+    converged = False
+    for it in range(1, controls.max_iter + 1):
+        fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
+        cx = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu, rho * inv_dt, dx, dy, depth)
+        cy = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu, rho * inv_dt, rho * props.gravity,
+                             dx, dy, depth)
+        bx = cx[5].copy()
+        bx[:, 1:-1] += ex[:, 1:-1] * (p[:, :-1] - p[:, 1:]) * ax
+        by = cy[5].copy()
+        by[1:-1] += ey[1:-1] * (p[:-1] - p[1:]) * ay
+        res_x, scale_x = residual_sums(ux, *cx[:5], bx, 0, ny, 1, nx)
+        res_y, scale_y = residual_sums(uy, *cy[:5], by, 1, ny, 0, nx)
+        scale = max(scale_x + scale_y, 1e-300)
+
+        # Momentum, under-relaxed: (a_P/alpha) u = sum a_nb u_nb + b + (1 - alpha) (a_P/alpha) u_prev.
+        apx, apy = cx[4] / alpha_u, cy[4] / alpha_u
+        rb_gauss_seidel(ux, *cx[:4], apx, bx + (1 - alpha_u) * apx * ux, 0, ny, 1, nx,
+                        controls.momentum_sweeps)
+        rb_gauss_seidel(uy, *cy[:4], apy, by + (1 - alpha_u) * apy * uy, 1, ny, 0, nx,
+                        controls.momentum_sweeps)
+        uy[-1] = uy[-2] + (outflow - float(np.sum(out_area * uy[-2]))) / float(np.sum(out_area))
+
+        # Pressure correction (eqs 3-26 to 3-36): u' = d (p'_P - p'_N), d = eps_f A / (a_P/alpha).
+        d_x = np.zeros(xshape)
+        d_x[:, 1:-1] = ex[:, 1:-1] * ax / apx[:, 1:-1]
+        d_y = np.zeros(yshape)
+        d_y[1:-1] = ey[1:-1] * ay / apy[1:-1]
+        fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
+        imbalance = mass_imbalance(fx, fy, eps, eps_old, rho * inv_dt, vol)
+        flux_scale = max(flux_ref, rho * float(np.max(np.abs(ey * uy))) * grid.width * depth)
+        r_mass = float(np.sum(np.abs(imbalance))) / flux_scale
+        r_x, r_y = res_x / scale, res_y / scale
+        history.append((r_mass, r_x, r_y))
+        p_corr = pressure_correction(rho * ex * ax * d_x, rho * ey * ay * d_y, -imbalance)
+        if not (all(map(math.isfinite, (r_mass, r_x, r_y))) and np.all(np.isfinite(p_corr))):
+            raise GasDiverged(f"gas fields not finite at SIMPLE iteration {it} of step {state.steps + 1}")
+        ux[:, 1:-1] += d_x[:, 1:-1] * (p_corr[:, :-1] - p_corr[:, 1:])
+        uy[1:-1] += d_y[1:-1] * (p_corr[:-1] - p_corr[1:])
+        p += alpha_p * p_corr
+        p -= p[-1].mean()
+        if max(r_mass, r_x, r_y) < controls.tol:
+            converged = True
+            break
+
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))):
+        raise GasDiverged(f"gas fields not finite after step {state.steps + 1}")
+    report = StepReport(converged, it, r_mass, r_x, r_y, controls.tol, history)
+    state.p, state.ux, state.uy = p, ux, uy
+    state.eps, state.eps_old = eps, eps_old
+    state.time += 0.0 if math.isinf(dt) else dt
+    state.steps += 1
+    state.iterations += it
+    if not converged and controls.raise_on_failure:
+        raise GasNotConverged(report.message)
+    return report
+
+
+def pressure_drop(grid: Grid, state: GasState) -> float:
+    """Bed pressure drop (PHYSICS.md 7): the mean pressure of the first cell row above the distributor
+    minus the mean pressure at the outlet, taken as the top cell row (Pa). It includes the gas's own
+    hydrostatic head rho g (H - dy)."""
+    return float(state.p[0].mean() - state.p[-1].mean())
+
+
+def row_fluxes(grid: Grid, state: GasState) -> np.ndarray:
+    """Volume flow of gas (m^3/s) up through each row of y faces, j = 0 (inlet) .. ny (outlet):
+    sum over the row of eps_f u_y dx T."""
+    return np.sum(y_face_average(state.eps) * state.uy, axis=1) * grid.dx * grid.depth
+
+
