@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,11 +26,12 @@ import pandas as pd
 
 from fluidsweep.analysis.bed import packing_fraction
 from fluidsweep.analysis.mixing import fit_mixing_rate, segregation_intensity
+from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
 from fluidsweep.dem.neighbors import SEARCHES, search_by_code
 from fluidsweep.dem.state import DemState
-from fluidsweep.io.checkpoint import read_checkpoint, write_checkpoint
+from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint, write_checkpoint
 from fluidsweep.io.files import write_json, write_parquet, write_text
 from fluidsweep.io.snapshots import SnapshotWriter
 from fluidsweep.materials import Liquid, Material, auto_time_step
@@ -74,7 +76,7 @@ def choose_time_step(scene: Scene, material: Material, liquid: Liquid | None = N
             f"numerics.dt = {dt:.4g} s exceeds the stability bound {info['stability_bound']:.4g} s "
             f"(Rayleigh time {info['rayleigh_time']:.4g} s, Hertz contact time "
             f"{info['hertz_contact_time']:.4g} s / 5 at {info['reference_speed']:.3g} m/s"
-            + (f", lubrication 2 m*/c_n(S_o) = {lub:.4g} s" if lub is not None else "")
+            + (f", lubrication 2 m*/(3 c_n(S_o)) = {lub:.4g} s" if lub is not None else "")
             + '); use a smaller dt or dt = "auto"'
         )
     return dt, info
@@ -109,7 +111,7 @@ def is_planar(scene: Scene, state: DemState) -> bool:
 class Simulation:
     """One simulation: the state and the compiled step assembled for the scene's effects."""
 
-    def __init__(self, scene: Scene, state: DemState | None = None):
+    def __init__(self, scene: Scene, state: DemState | None = None, gas_state=None):
         self.scene = scene
         d, p, n = scene["domain"], scene["particles"], scene["numerics"]
         self.material = Material.from_scene(scene)
@@ -134,6 +136,11 @@ class Simulation:
         self.contacts = 0
         self.bridges_formed = 0  # by this object's steps
         self.bridges_ruptured = 0
+        self.gas = GasPhase(scene, self.dt) if scene.get("gas") is not None else None
+        self.gas_start_step = round(scene["run"]["settle_time"] / self.dt)  # the gas starts here
+        self.gp = self.gas.params if self.gas else np.zeros(0)
+        if gas_state is not None:  # resumed after the gas had started
+            self.gas.restore(gas_state)
         s = self.state
         self.inv_mass = 1.0 / s.mass
         self.inv_inertia = 1.0 / s.inertia
@@ -154,23 +161,45 @@ class Simulation:
                                                 self.skin)
         worst, _, self.contacts, formed, _ = integrate.compute_forces(
             s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, s.wall_hist.reshape(-1, 3), s.pairs,
-            s.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp, self.dt)
+            s.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp,
+            GasPhase.off_fields(), np.zeros(0), self.dt)
         self.bridges_formed += formed
         self.max_overlap = max(self.max_overlap, worst)
 
     def advance(self, nsteps: int) -> None:
-        """Advance by nsteps DEM steps; raise RunFailed if the state becomes unphysical."""
+        """Advance by nsteps DEM steps, with a gas step every gas_substeps of them from the gas
+        start on (the end of settling); raise RunFailed if the state becomes unphysical."""
+        s, gas = self.state, self.gas
+        target = s.step + nsteps
+        while True:
+            if gas is not None and not gas.active and s.step >= self.gas_start_step:
+                gas.start(s.x, s.v, s.radius)
+            if s.step >= target:
+                return
+            n = target - s.step
+            if gas is not None:
+                if gas.active:
+                    n = min(n, gas.substeps - (s.step - self.gas_start_step) % gas.substeps)
+                else:
+                    n = min(n, self.gas_start_step - s.step)
+            self._dem_steps(n)
+            if gas is not None and gas.active and (s.step - self.gas_start_step) % gas.substeps == 0:
+                gas.step(s.x, s.v, s.radius)
+
+    def _dem_steps(self, nsteps: int) -> None:
         s = self.state
         if s.n == 0:
             s.step += nsteps
             s.time = s.step * self.dt
             return
+        fields = self.gas.fields if self.gas is not None and self.gas.active else GasPhase.off_fields()
+        gp = self.gp if self.gas is not None and self.gas.active else np.zeros(0)
         (pairs, hist, wall_list, done, rebuilds, worst, contacts, formed, ruptured, status,
          bad) = integrate.advance(
             s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, self.inv_mass, self.inv_inertia, s.ids,
             self.n_ids, s.wall_hist.reshape(-1, 3), s.pairs, s.hist, self.wall_list, s.x_build,
-            self.walls, self.lo, self.hi, self.gravity, self.cp, self.bp, self.dt, self.skin,
-            self.reach, self.search_code, nsteps, OVERLAP_LIMIT)
+            self.walls, self.lo, self.hi, self.gravity, self.cp, self.bp, fields, gp, self.dt,
+            self.skin, self.reach, self.search_code, nsteps, OVERLAP_LIMIT)
         s.pairs, s.hist, self.wall_list = pairs, hist, wall_list
         s.step += done
         s.time = s.step * self.dt
@@ -261,12 +290,13 @@ def run(
             )
         scene = Scene.from_toml(out / "scene.toml")
         state, extra = read_checkpoint(out / "checkpoint.h5")
+        gas_state = read_gas_checkpoint(out / "checkpoint.h5")
         rows = json.loads(extra["timeseries"])
         carried = json.loads(extra["carried"])
     else:
         if not isinstance(scene, Scene):
             scene = Scene.from_toml(scene)
-        state, rows, carried = None, [], {}
+        state, gas_state, rows, carried = None, None, [], {}
     out.mkdir(parents=True, exist_ok=True)
     rd = _RunDir(out)
     summary = {
@@ -286,7 +316,10 @@ def run(
     wall0 = time.perf_counter()
     sim = None
     try:
-        sim = Simulation(scene, state)
+        sim = Simulation(scene, state, gas_state)
+        for warning in sim.gas.warnings if sim.gas is not None else ():
+            if not quiet:
+                print(f"warning: {warning}", file=sys.stderr)
         summary.update(_run_loop(sim, rd, rows, carried, quiet, progress_stream))
         summary["status"] = "ok"
     except (RunFailed, KeyboardInterrupt) as exc:
@@ -322,6 +355,8 @@ def _describe(sim: Simulation) -> dict:
         "damping_c": m.damping_c,
         "youngs_modulus_used": m.youngs_modulus,
         **({"rupture_distance_m": sim.liquid.rupture_distance(m.radius)} if sim.liquid else {}),
+        **({"gas_dt": sim.gas.dt, "gas_cells": [sim.gas.grid.nx, sim.gas.grid.ny],
+            "warnings": sim.gas.warnings} if sim.gas else {}),
     }
 
 
@@ -339,6 +374,10 @@ def _row(sim: Simulation, phase: str, max_overlap: float, coloured: bool) -> dic
     }
     if sim.liquid is not None:
         row["n_bridges"] = int(np.count_nonzero(s.hist[:, 3]))
+    if sim.gas is not None:
+        row["pressure_drop_pa"] = sim.gas.pressure_drop()
+        report = sim.gas.last_report
+        row["gas_iterations"] = report.iterations if report is not None and sim.gas.active else 0
     return row
 
 
@@ -365,9 +404,10 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
     total = settle_steps + round(r["duration"] / sim.dt)
     every = max(1, round(r["output_interval"] / sim.dt))
     snaps = None
-    if scene["output"]["snapshots"] and s.n:
+    if scene["output"]["snapshots"] and (s.n or sim.gas is not None):
         snaps = SnapshotWriter(rd.path / "snapshots.h5", s.ids, s.radius, s.color,
-                               bridges=sim.liquid is not None)
+                               bridges=sim.liquid is not None,
+                               gas_grid=sim.gas.grid if sim.gas is not None else None)
         snaps.truncate(carried.get("frames", 0))
     step_time = carried.get("step_time_s", 0.0)
     rebuilds = carried.get("neighbor_rebuilds", 0)
@@ -381,7 +421,8 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
         rows.append(_row(sim, phase, sim.max_overlap, s.step >= settle_steps))
         sim.max_overlap = 0.0
         if snaps is not None:
-            snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w, sim.bridge_counts())
+            snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w, sim.bridge_counts(),
+                         sim.gas.state if sim.gas is not None else None)
         now = {
             "frames": snaps.frames if snaps else 0,
             "step_time_s": step_time,
@@ -389,12 +430,14 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
             "max_overlap_ratio": worst_run,
             "bridges_formed": formed0 + sim.bridges_formed,
             "bridges_ruptured": ruptured0 + sim.bridges_ruptured,
+            **_gas_counters(sim, carried),
             "wall_time_s": carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0,
         }
         write_checkpoint(
             rd.path / "checkpoint.h5",
             s,
             {"carried": json.dumps(now), "timeseries": json.dumps(rows)},
+            sim.gas.state if sim.gas is not None else None,
         )
         rd.write_timeseries(rows)
 
@@ -434,8 +477,36 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
         result["n_bridges_final"] = int(np.count_nonzero(s.hist[:, 3]))
     if s.n:
         result["packing_fraction"] = packing_fraction(s.x, s.radius, sim.hi)
+        result["bed_void_fraction"] = 1.0 - result["packing_fraction"]
     result.update(_mixing_summary(rows, settle_steps))
+    if sim.gas is not None:
+        result.update(_gas_counters(sim, carried))
+        result.update(_pressure_summary(rows, settle_steps * sim.dt + scene["gas"]["startup_time"]))
     return result
+
+
+def _gas_counters(sim: Simulation, carried: dict) -> dict:
+    """Gas bookkeeping that a resumed run carries on: steps, SIMPLE work, floor hits, failures."""
+    gas = sim.gas
+    if gas is None:
+        return {}
+    steps = gas.state.steps if gas.active else 0
+    return {
+        "gas_steps": steps,
+        "gas_iterations_per_step": gas.state.iterations / steps if steps else None,
+        "gas_steps_not_converged": carried.get("gas_steps_not_converged", 0) + gas.not_converged,
+        "void_fraction_floor_hits": carried.get("void_fraction_floor_hits", 0) + gas.floor_hits,
+    }
+
+
+def _pressure_summary(rows: list, t_from: float) -> dict:
+    """Mean and standard deviation of the bed pressure drop over the rows from t_from on."""
+    dp = np.array([r["pressure_drop_pa"] for r in rows if r["t"] >= t_from - 1e-12])
+    dp = dp[np.isfinite(dp)]
+    enough = dp.size >= 2
+    return {"pressure_drop_mean_pa": float(dp.mean()) if enough else None,
+            "pressure_drop_std_pa": float(dp.std(ddof=1)) if enough else None,
+            "pressure_drop_samples": int(dp.size), "pressure_drop_window_start_s": t_from}
 
 
 def _start_main_phase(sim: Simulation) -> None:

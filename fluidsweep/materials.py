@@ -184,9 +184,18 @@ class Liquid:
                          self.rupture_distance(1.0), a, b, c])
 
     def lubrication_time_step(self, material: Material) -> float:
-        """2 m* / c_n(S_o) for two particles of `material` (explicit stability of eq 2-18)."""
-        return float(bridges.lubrication_time_step_bound(0.5 * material.mass, material.radius,
-                                                         self.viscosity, self.min_separation))
+        """2 m* / (3 c_n(S_o)) for particles of `material`: the stability limit of the normal
+        lubrication of a bed in which every bridge sits at the floor S_o.
+
+        The pair's Crank-Nicolson damper (`dem.forces.pair_forces_wet`) is stable at any step for an
+        isolated pair, but the half-step velocities of a particle held by kappa bridges decay only
+        while b = c_n dt / m* < 2 / (kappa - 1); close-packed spheres (the largest eigenvalue of
+        M^-1 C is 8 c_n / m, kappa = 4) need b < 2/3, a third of the isolated pair's explicit limit
+        2 m* / c_n(S_o) (`physics.bridges.lubrication_time_step_bound`).
+        """
+        single = bridges.lubrication_time_step_bound(0.5 * material.mass, material.radius, self.viscosity,
+                                                     self.min_separation)
+        return float(single / 3.0)
 
 
 # Steps per Hertz collision that the auto time step guarantees at dt_safety = 1.
@@ -197,13 +206,10 @@ def auto_time_step(
     material: Material, dt_safety: float, speed: float, liquid: Liquid | None = None
 ) -> tuple[float, dict]:
     """dt = dt_safety * min(T_R, t_c(speed) / 5, dt_lub): at the default safety 0.2, at least 25
-    steps per collision at `speed`, 1/5 of the Rayleigh time and, in a wet scene, 1/5 of the
-    explicit stability limit of the lubrication damper at the asperity floor, dt_lub = 2 m* / c_n(S_o)
-    (PHYSICS.md 5). The margin covers particles held by several bridges at once: with every bridge
-    at S_o the velocity update is stable while dt c_n lambda / m < 2, lambda the largest eigenvalue
-    of the bridge network's normal-projected graph Laplacian; dt_safety 0.2 allows lambda up to 10,
-    and a close-packed triangular layer (6 bridges per particle) has lambda = 6. Returns dt and the
-    bounds used."""
+    steps per collision at `speed` and 1/5 of the Rayleigh time; in a wet scene dt_lub is the
+    stability limit of the lubrication in a close-packed bed with every bridge at the asperity floor
+    (`Liquid.lubrication_time_step`, PHYSICS.md 5), so any dt_safety up to 1 is stable there.
+    Returns dt and the bounds used."""
     b = material.time_step_bounds(speed)
     bound = min(b["rayleigh_time"], b["hertz_contact_time"] / STEPS_PER_CONTACT)
     if liquid is not None:

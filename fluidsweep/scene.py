@@ -2,7 +2,7 @@
 
 Every key has a type, a default (PHYSICS.md) and a check. Unknown tables or keys, wrong types and
 impossible values raise `SceneError`, whose message names the key and says how to fix it. The
-effects a scene calls for (``dem``, ``bridges``, later ``gas``) are derived from it, so that the
+effects a scene calls for (``dem``, ``bridges``, ``gas``) are derived from it, so that the
 engine assembles only what they need.
 """
 
@@ -35,6 +35,17 @@ def _non_negative(v):
 
 def _fraction(v):
     return None if 0 < v <= 1 else "must lie in (0, 1]: a fraction of the stability bound"
+
+
+def _floor(v):
+    return None if 0 < v < 1 else "must lie in (0, 1)"
+
+
+def _cells(v):
+    if not (isinstance(v, list) and len(v) == 2
+            and all(isinstance(c, int) and not isinstance(c, bool) for c in v)):
+        return "must be [nx, ny], two integers"
+    return None if min(v) >= 2 else "needs at least 2 cells each way"
 
 
 def _restitution(v):
@@ -107,6 +118,17 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "positions": (list, None, _vectors, "explicit centres [[x, y, z], ...]; skips the pour"),
         "velocities": (list, None, _vectors, "explicit velocities [[vx, vy, vz], ...]"),
     },
+    "gas": {
+        "density": (NUMBER, 1.23, _positive, "gas density rho_g, kg/m^3 (air, Table 4.1)"),
+        "viscosity": (NUMBER, 1.8e-5, _positive, "gas viscosity mu_g, Pa s (air, Table 4.1)"),
+        "inlet_velocity": (NUMBER, 0.0, _non_negative, "superficial inlet velocity U, m/s"),
+        "cells": (list, None, _cells, "[nx, ny] gas cells (default: square, at least 3 diameters)"),
+        "drag": (str, "gidaspow", _choice("gidaspow", "blend"),
+                 '"gidaspow": Ergun below eps 0.8, Wen-Yu above; "blend": joined smoothly'),
+        "void_fraction_floor": (NUMBER, 0.3, _floor, "lowest void fraction a cell may take"),
+        "startup_time": (NUMBER, 0.05, _non_negative,
+                         "time after the gas starts left out of the pressure-drop statistics, s"),
+    },
     "liquid": {
         "surface_tension": (NUMBER, 0.0, _non_negative, "liquid surface tension gamma, N/m; 0: dry"),
         "viscosity": (NUMBER, 1e-3, _positive, "liquid viscosity mu_l, Pa s (water 1e-3)"),
@@ -119,6 +141,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "dt_safety": (NUMBER, 0.2, _fraction, "fraction of the stability bound used by auto dt"),
         "stiffness_scale": (NUMBER, 1.0, _positive, "factor on E (softening); auto dt follows"),
         "gas_substeps": (int, 1, _positive, "DEM steps per gas step"),
+        "gas_tolerance": (NUMBER, 1e-6, _positive, "SIMPLE stops when its normalised residuals are below"),
+        "gas_max_iterations": (int, 200, _positive, "SIMPLE iterations per gas step at most"),
+        "gas_relaxation_velocity": (NUMBER, 0.7, _fraction, "SIMPLE under-relaxation of the velocities"),
+        "gas_relaxation_pressure": (NUMBER, 0.3, _fraction, "SIMPLE under-relaxation of the pressure"),
         "neighbor_skin": (NUMBER, 0.1, _positive, "Verlet skin as a fraction of the diameter"),
         "neighbor_search": (
             str,
@@ -139,9 +165,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
 }
 TOP_LEVEL = {"name": (str, "scene", None, "the scene's name")}
 # Tables of the specification that later versions implement: a clear refusal, not a silent ignore.
-NOT_YET = {
-    "gas": "the gas phase (issue 4)",
-}
+# Tables that exist only when the scene has them: no [gas] table, no gas (DESIGN.md).
+OPTIONAL_TABLES = ("gas",)
 
 
 def _type_name(t) -> str:
@@ -184,16 +209,13 @@ def resolve(data: dict[str, Any]) -> dict[str, Any]:
             if not isinstance(value, dict):
                 raise SceneError(f"[{key}] must be a table")
             continue
-        if key in NOT_YET:
-            raise SceneError(
-                f"[{key}]: {NOT_YET[key]} is not implemented in this version of fluidsweep; "
-                f"remove the [{key}] table to run the scene without it"
-            )
         if key not in TOP_LEVEL:
             raise _unknown("top-level key or table", key, list(SCHEMA) + list(TOP_LEVEL))
     typ, default, check, _ = TOP_LEVEL["name"]
     out["name"] = _check_value("name", data.get("name", default), typ, check)
     for table, keys in SCHEMA.items():
+        if table in OPTIONAL_TABLES and table not in data:
+            continue
         given = data.get(table, {})
         for key in given:
             if key not in keys:
@@ -244,6 +266,10 @@ def _check_consistency(s: dict[str, Any]) -> None:
             raise SceneError(
                 f"particles.velocities has {len(vel)} rows for {len(pos)} positions; give one each"
             )
+    gas = s.get("gas")
+    if gas is not None and gas["cells"] is None:
+        nx = max(2, math.floor(d["width"] / (6.0 * radius)))  # cells at least 3 diameters wide
+        gas["cells"] = [nx, max(2, round(d["height"] / (d["width"] / nx)))]
     if r["output_interval"] is None:
         total = r["settle_time"] + r["duration"]
         r["output_interval"] = total / 20 if total > 0 else 1.0
@@ -311,7 +337,7 @@ def _merge_override(data: dict, dotted: str, value) -> None:
             data[table] = value
             return
         raise SceneError(f"override {dotted!r}: write it as table.key=value, e.g. run.duration=0.5")
-    if table not in SCHEMA and table not in NOT_YET:
+    if table not in SCHEMA:
         raise _unknown("table", table, SCHEMA)
     data.setdefault(table, {})[key] = value
 
@@ -380,6 +406,10 @@ class Scene:
     def __getitem__(self, table: str) -> dict[str, Any]:
         return self.data[table]
 
+    def get(self, table: str):
+        """A table, or None for an optional table the scene does not have (e.g. no [gas])."""
+        return self.data.get(table)
+
     @property
     def name(self) -> str:
         return self.data["name"]
@@ -387,10 +417,14 @@ class Scene:
     @property
     def effects(self) -> tuple[str, ...]:
         """The physics this scene calls for; the engine builds exactly these."""
-        if self.data["particles"]["count"] == 0:
-            return ()
-        wet = self.data["liquid"]["surface_tension"] > 0
-        return ("dem", "bridges") if wet else ("dem",)
+        out = []
+        if self.data["particles"]["count"] > 0:
+            out.append("dem")
+            if self.data["liquid"]["surface_tension"] > 0:
+                out.append("bridges")
+        if "gas" in self.data:
+            out.append("gas")
+        return tuple(out)
 
     def to_dict(self) -> dict[str, Any]:
         return _thaw(self.data)
@@ -405,6 +439,8 @@ class Scene:
         data = self.to_dict()
         lines = [f"name = {_toml_value(data['name'])}"]
         for table in SCHEMA:
+            if table not in data:
+                continue
             lines.append(f"\n[{table}]")
             for key, value in data[table].items():
                 if value is not None:

@@ -77,7 +77,7 @@ def test_default_out_is_runs_name(tmp_path, capsys, monkeypatch):
         (["run"], "give a SCENE"),
         (["run", "test-bed", "--set", "run.duration"], "table.key=value"),
         (["run", "test-bed", "--set", "run.duration=abc"], "run.duration"),
-        (["run", "test-bed", "--set", "gas.density=1.2"], "not implemented"),
+        (["run", "test-bed", "--set", "gas.cells=[1, 5]"], "gas.cells"),
         (["run", "test-bed", "--set", "liquid.surface_tension=-0.01"], "liquid.surface_tension"),
         (["run", "test-bed", "--set", "liquid.contact_angle=2.0"], "pi/2"),
         (["run", "test-bed", "--set", "numerics.dt=1.0"], "stability bound"),

@@ -5,7 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from fluidsweep.coupling.exchange import gas_coefficients, particle_fields, particle_gas_forces, void_fraction
+from fluidsweep.coupling.exchange import (
+    drag_coefficients,
+    gas_coefficients,
+    particle_fields,
+    particle_gas_forces,
+    void_fraction,
+)
 from fluidsweep.coupling.mapping import gather, node_sets, weights
 
 NX, NY, DX, DY, T = 6, 10, 3e-3, 3e-3, 1e-3
@@ -72,8 +78,8 @@ def test_drag_reaction_on_the_gas_is_exactly_minus_the_drag_on_the_particles():
     eps, _ = void_fraction(x, r, NX, NY, DX, DY, T, 0.3)
     ux_in, gpx, uy_in, gpy = particle_fields(p, ux, uy, DX, DY)
     f = np.zeros_like(x)
-    k = np.zeros(len(x))
-    particle_gas_forces(x, v, r, eps, ux_in, 0 * gpx, uy_in, 0 * gpy, DX, DY, RHO, MU, 0, f, k)
+    particle_gas_forces(x, v, r, eps, ux_in, 0 * gpx, uy_in, 0 * gpy, DX, DY, RHO, MU, 0, f)
+    k = drag_coefficients(x, v, r, eps, ux_in, gpx, uy_in, gpy, DX, DY, RHO, MU, 0)
     kx, kvx, ky, kvy = gas_coefficients(x, v, k, NX, NY, DX, DY, T)
     vol = DX * DY * T
     gas = np.array([-(kx * ux - kvx).sum() * vol, -(ky * uy - kvy).sum() * vol])
@@ -91,8 +97,7 @@ def test_pressure_gradient_force_is_minus_volume_times_gradient():
     zero_u = (np.zeros((NY, NX + 1)), np.zeros((NY + 1, NX)))
     ux_in, gpx, uy_in, gpy = particle_fields(p, *zero_u, DX, DY)
     f = np.zeros_like(x)
-    k = np.zeros(len(x))
     v0 = np.zeros_like(v)  # no slip: no drag
-    particle_gas_forces(x, v0, r, np.ones((NY, NX)), ux_in, gpx, uy_in, gpy, DX, DY, RHO, MU, 0, f, k)
+    particle_gas_forces(x, v0, r, np.ones((NY, NX)), ux_in, gpx, uy_in, gpy, DX, DY, RHO, MU, 0, f)
     assert f[:, 0] == pytest.approx(np.full(len(x), -VP * 50.0), rel=1e-10)
     assert f[:, 1] == pytest.approx(np.full(len(x), VP * 900.0), rel=1e-10)

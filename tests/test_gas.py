@@ -104,7 +104,7 @@ def test_fixed_bed_pressure_gradient_is_ergun(u_in):
                   K_x=np.full((34, 11), beta), K_y=np.full((35, 10), beta), controls=STEADY)
     assert report.converged, report.message
     ergun = 150 * MU * (1 - e) ** 2 / (e**3 * d**2) * u_in + 1.75 * RHO * (1 - e) / (e**3 * d) * u_in**2
-    gradient = pressure_drop(grid, state) / (grid.height - grid.dy)
+    gradient = pressure_drop(grid, state) / grid.height
     assert gradient / (ergun + RHO * g) == pytest.approx(1.0, rel=0.01)
 
 
@@ -124,7 +124,7 @@ def test_drag_acts_on_the_slip_from_the_solids_velocity():
     assert report.converged, report.message
     dp_dx = np.mean(state.p[:, -1] - state.p[:, 0]) / (grid.width - grid.dx)
     assert dp_dx == pytest.approx(k * vsx / e, rel=1e-8)
-    dp_dy = -pressure_drop(grid, state) / (grid.height - grid.dy)
+    dp_dy = -pressure_drop(grid, state) / grid.height
     assert dp_dy == pytest.approx(-k * (u_in / e - vsy) / e - RHO * g, rel=0.01)
 
 

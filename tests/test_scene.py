@@ -104,16 +104,6 @@ def test_unknown_key_without_close_match_lists_the_known_ones():
     assert "output_interval" in message
 
 
-@pytest.mark.parametrize("table", ["gas"])
-def test_tables_not_implemented_yet_are_refused(table):
-    refused(
-        scene_with(**{table: {"density": 1.2}}),
-        f"[{table}]",
-        "not implemented",
-        f"remove the [{table}] table",
-    )
-
-
 def test_a_table_that_is_not_a_table():
     refused(scene_with(output=3), "[output] must be a table")
 
@@ -365,9 +355,30 @@ def test_override_without_a_table():
         Scene.from_toml("test-bed", {"duration": 1.0})
 
 
-def test_override_of_a_not_yet_table():
-    with pytest.raises(SceneError, match="not implemented"):
-        Scene.from_toml("test-bed", {"gas.inlet_velocity": 1.0})
+def test_gas_table_is_optional_and_an_override_adds_it(tmp_path):
+    dry = Scene.from_toml("test-bed")
+    assert dry.get("gas") is None and "[gas]" not in dry.to_toml()
+    gas = Scene.from_toml("test-bed", {"gas.inlet_velocity": 1.0})
+    assert gas.effects == ("dem", "gas")
+    assert gas["gas"]["density"] == 1.23 and gas["gas"]["drag"] == "gidaspow"
+    # default cells about 3 diameters wide and square: 10 mm / 3 mm -> 3 across, 20 mm / 3.33 mm -> 6 up
+    assert gas["gas"]["cells"] == (3, 6)
+    (tmp_path / "gas.toml").write_text(gas.to_toml())
+    assert Scene.from_toml(tmp_path / "gas.toml").hash() == gas.hash()
+    assert Scene.from_dict(gas.to_dict()).hash() == gas.hash()
+    gas_only = Scene.from_toml("test-bed", {"gas.inlet_velocity": 0.1, "particles.count": 0})
+    assert gas_only.effects == ("gas",)
+
+
+@pytest.mark.parametrize(
+    "key, value, needle",
+    [("cells", [1, 10], "at least 2"), ("cells", [3], "[nx, ny]"), ("drag", "stokes", "'gidaspow'"),
+     ("void_fraction_floor", 1.2, "(0, 1)"), ("inlet_velocity", -1.0, ">= 0")],
+)
+def test_bad_gas_values_are_refused(key, value, needle):
+    with pytest.raises(SceneError) as err:
+        Scene.from_toml("test-bed", {f"gas.{key}": value})
+    assert f"gas.{key}" in str(err.value) and needle in str(err.value)
 
 
 def test_override_with_a_wrong_type():

@@ -76,7 +76,8 @@ def test_changing_one_value_changes_only_the_cases_it_touches(tmp_path):
         (BASE + "[execution]\nretries = -1\n", "execution.retries"),
         (BASE + '[execution]\nmpiexec = "srun -n 4"\n', "{ranks}"),
         (BASE + '[sweep]\nmode = "adaptive"\n"run.seed" = [0]\n', "liquid.surface_tension"),
-        ('scene = "test-bed"\n[set]\n"gas.inlet_velocity" = 1.0\n"run.duration" = 0.1\n', "[gas]"),
+        ('scene = "test-bed"\n[set]\n"gas.inlet_velocity" = -1.0\n"run.duration" = 0.1\n',
+         "gas.inlet_velocity"),
         ('scene = "test-bed"\nx = 1 +\n', "not valid TOML"),
     ],
 )

@@ -54,36 +54,50 @@ def particle_fields(p, ux, uy, dx, dy):
 
 
 @njit(cache=True)
-def particle_gas_forces(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law, f, k_out):
-    """Add drag K (u - v) and the pressure-gradient force -V_p grad p to f; K of each particle to k_out.
+def sample(xp, yp, eps, ux_in, gpx, uy_in, gpy, dx, dy):
+    """(eps, u_x, dp/dx, u_y, dp/dy) at the point (xp, yp): bilinear on each field's node set."""
+    ny, nx = eps.shape
+    (cx0, cy0, cnx, cny), (fx0, fy0, fnx, fny), (gx0, gy0, gnx, gny) = node_sets(nx, ny, dx, dy)
+    i, j, wx, wy = weights(xp, yp, cx0, cy0, dx, dy, cnx, cny)
+    e = gather(eps, i, j, wx, wy)
+    i, j, wx, wy = weights(xp, yp, fx0, fy0, dx, dy, fnx, fny)
+    u = gather(ux_in, i, j, wx, wy)
+    dpx = gather(gpx, i, j, wx, wy)
+    i, j, wx, wy = weights(xp, yp, gx0, gy0, dx, dy, gnx, gny)
+    return e, u, dpx, gather(uy_in, i, j, wx, wy), gather(gpy, i, j, wx, wy)
+
+
+@njit(cache=True)
+def particle_gas_forces(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law, f):
+    """Add drag K (u - v) and the pressure-gradient force -V_p grad p to f (eq 2-20, PHYSICS.md 6).
 
     eps (ny, nx); ux_in, gpx (ny, nx - 1); uy_in, gpy (ny - 1, nx): see `particle_fields`. The gas
     has no velocity along z, so the drag there is -K v_z.
     """
-    ny, nx = eps.shape
-    (cx0, cy0, cnx, cny), (fx0, fy0, fnx, fny), (gx0, gy0, gnx, gny) = node_sets(nx, ny, dx, dy)
     for p in range(x.shape[0]):
-        xp = x[p, 0]
-        yp = x[p, 1]
-        i, j, wx, wy = weights(xp, yp, cx0, cy0, dx, dy, cnx, cny)
-        e = gather(eps, i, j, wx, wy)
-        i, j, wx, wy = weights(xp, yp, fx0, fy0, dx, dy, fnx, fny)
-        u = gather(ux_in, i, j, wx, wy)
-        dpx = gather(gpx, i, j, wx, wy)
-        i, j, wx, wy = weights(xp, yp, gx0, gy0, dx, dy, gnx, gny)
-        w = gather(uy_in, i, j, wx, wy)
-        dpy = gather(gpy, i, j, wx, wy)
+        e, u, dpx, w, dpy = sample(x[p, 0], x[p, 1], eps, ux_in, gpx, uy_in, gpy, dx, dy)
         sx = u - v[p, 0]
         sy = w - v[p, 1]
         sz = -v[p, 2]
-        slip = math.sqrt(sx * sx + sy * sy + sz * sz)
         r = radius[p]
-        k = particle_drag_coefficient(e, slip, r, rho_g, mu_g, law)
+        k = particle_drag_coefficient(e, math.sqrt(sx * sx + sy * sy + sz * sz), r, rho_g, mu_g, law)
         vol = 4.0 / 3.0 * math.pi * r**3
         f[p, 0] += k * sx - vol * dpx
         f[p, 1] += k * sy - vol * dpy
         f[p, 2] += k * sz
-        k_out[p] = k
+
+
+@njit(cache=True)
+def drag_coefficients(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law):
+    """K_i of every particle, as `particle_gas_forces` computes it, for the gas's reaction."""
+    k = np.empty(x.shape[0])
+    for p in range(x.shape[0]):
+        e, u, _, w, _ = sample(x[p, 0], x[p, 1], eps, ux_in, gpx, uy_in, gpy, dx, dy)
+        sx = u - v[p, 0]
+        sy = w - v[p, 1]
+        slip = math.sqrt(sx * sx + sy * sy + v[p, 2] * v[p, 2])
+        k[p] = particle_drag_coefficient(e, slip, radius[p], rho_g, mu_g, law)
+    return k
 
 
 @njit(cache=True)

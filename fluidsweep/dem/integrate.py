@@ -8,6 +8,7 @@ kick. Forces use the half-step velocities (as LAMMPS/LIGGGHTS nve/sphere do).
 import numpy as np
 from numba import njit
 
+from fluidsweep.coupling.exchange import particle_gas_forces
 from fluidsweep.dem.forces import pair_forces, pair_forces_wet, wall_candidates, wall_forces
 from fluidsweep.dem.neighbors import carry_history, search_by_code
 
@@ -54,8 +55,10 @@ def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_bui
 
 @njit(cache=True)
 def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp,
-                   dt):
-    """Gravity plus contact forces (and bridge forces when bp, the bridge parameters, is not empty).
+                   gas, gp, dt):
+    """Gravity plus contact forces, bridge forces when bp (the bridge parameters) is not empty, and
+    the gas's drag and pressure-gradient forces when gp (dx, dy, rho_g, mu_g, drag law) is not empty,
+    from the fields `gas` (`GasPhase.fields`).
 
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured)."""
     for i in range(x.shape[0]):
@@ -69,6 +72,9 @@ def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_li
     else:
         worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt)
     worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt)
+    if gp.shape[0]:
+        particle_gas_forces(x, v, radius, gas[0], gas[1], gas[2], gas[3], gas[4], gp[0], gp[1], gp[2], gp[3],
+                            int(gp[4]), f)
     if worst_w > worst_p:
         worst_p, who_p = worst_w, who_w
     return worst_p, who_p, n_p + n_w, formed, ruptured
@@ -98,6 +104,8 @@ def advance(
     gravity,
     cp,
     bp,
+    gas,
+    gp,
     dt,
     skin,
     reach,
@@ -131,8 +139,8 @@ def advance(
             x_build[:] = x
             rebuilds += 1
         worst, who, contacts, new, broken = compute_forces(
-            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp, dt
-        )
+            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp, gas, gp,
+            dt)
         formed += new
         ruptured += broken
         kick(v, w, f, tq, inv_mass, inv_inertia, half)

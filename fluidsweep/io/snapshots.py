@@ -2,7 +2,9 @@
 
 Layout (DESIGN.md): /time (S), /particles/{id, radius, color} (N), and
 /particles/{position, velocity, angular_velocity} (S, N, 3); in a wet scene also
-/particles/bridges (S, N), each particle's number of liquid bridges.
+/particles/bridges (S, N), each particle's number of liquid bridges; with gas
+/gas/{pressure, void_fraction, ux, uy} (S, ny, nx) at the cell centres (velocities averaged from the
+faces; NaN before the gas starts) and the grid's spacing in /gas attributes.
 """
 
 from __future__ import annotations
@@ -15,6 +17,15 @@ import numpy as np
 from fluidsweep.io.files import write_text
 
 SERIES = ("position", "velocity", "angular_velocity")
+GAS_SERIES = ("pressure", "void_fraction", "ux", "uy")
+
+
+def _gas_fields(gas, grid):
+    """pressure, void fraction and the face velocities averaged to the centres; NaN without gas."""
+    if gas is None:
+        nan = np.full((grid.ny, grid.nx), np.nan)
+        return nan, nan, nan, nan
+    return gas.p, gas.eps, 0.5 * (gas.ux[:, :-1] + gas.ux[:, 1:]), 0.5 * (gas.uy[:-1] + gas.uy[1:])
 
 
 class SnapshotWriter:
@@ -22,9 +33,10 @@ class SnapshotWriter:
 
     With `bridges=True` every frame also has each particle's bridge count."""
 
-    def __init__(self, path: str | Path, ids, radius, color, bridges: bool = False):
+    def __init__(self, path: str | Path, ids, radius, color, bridges: bool = False, gas_grid=None):
         self.path = Path(path)
         self.bridges = bridges
+        self.gas_grid = gas_grid
         order = np.argsort(ids)
         with h5py.File(self.path, "a") as h5:
             if "time" not in h5:
@@ -41,6 +53,14 @@ class SnapshotWriter:
                 if bridges:
                     g.create_dataset("bridges", shape=(0, n), maxshape=(None, n), dtype="i4",
                                      chunks=(1, n))
+                if gas_grid is not None:
+                    gg = h5.create_group("gas")
+                    gg.attrs.update({"dx": gas_grid.dx, "dy": gas_grid.dy, "nx": gas_grid.nx,
+                                     "ny": gas_grid.ny})
+                    shape = (gas_grid.ny, gas_grid.nx)
+                    for name in GAS_SERIES:
+                        gg.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
+                                          chunks=(1, *shape))
 
     @property
     def frames(self) -> int:
@@ -52,11 +72,16 @@ class SnapshotWriter:
             h5["time"].resize((frames,))
             for name in self._series():
                 h5["particles"][name].resize(frames, axis=0)
+            if self.gas_grid is not None:
+                for name in GAS_SERIES:
+                    h5["gas"][name].resize(frames, axis=0)
 
     def _series(self) -> tuple[str, ...]:
         return SERIES + ("bridges",) if self.bridges else SERIES
 
-    def append(self, t: float, ids, color, position, velocity, angular_velocity, bridges=None) -> None:
+    def append(self, t: float, ids, color, position, velocity, angular_velocity, bridges=None,
+               gas=None) -> None:
+        """One frame; `gas` is the GasState (None before the gas starts: NaN fields)."""
         order = np.argsort(ids)
         with h5py.File(self.path, "a") as h5:
             k = h5["time"].shape[0]
@@ -70,10 +95,15 @@ class SnapshotWriter:
             if self.bridges:
                 g["bridges"].resize(k + 1, axis=0)
                 g["bridges"][k] = np.asarray(bridges)[order]
+            if self.gas_grid is not None:
+                for name, field in zip(GAS_SERIES, _gas_fields(gas, self.gas_grid), strict=True):
+                    h5["gas"][name].resize(k + 1, axis=0)
+                    h5["gas"][name][k] = field
         self.write_xdmf()
 
     def write_xdmf(self) -> None:
-        """An XDMF 3 temporal collection of point clouds referencing the HDF5 datasets."""
+        """An XDMF 3 temporal collection of point clouds referencing the HDF5 datasets, and one of the
+        gas grid (a 2D rectilinear mesh with cell data) where there is gas."""
         with h5py.File(self.path, "r") as h5:
             times = h5["time"][...]
             n = h5["particles/id"].shape[0]
@@ -118,10 +148,35 @@ class SnapshotWriter:
                 f'<Geometry GeometryType="XYZ">{hyper("position")}</Geometry>'
                 f"{scalars}{vectors}</Grid>"
             )
+        gas = self._gas_xdmf(times, h5name) if self.gas_grid is not None else ""
         text = (
             '<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>'
             '<Grid Name="snapshots" GridType="Collection" CollectionType="Temporal">\n'
             + "\n".join(steps)
-            + "\n</Grid></Domain></Xdmf>\n"
+            + "\n</Grid>" + gas + "</Domain></Xdmf>\n"
         )
         write_text(self.path.with_suffix(".xdmf"), text)
+
+    def _gas_xdmf(self, times, h5name) -> str:
+        g = self.gas_grid
+        s = len(times)
+        frames = []
+        for k, t in enumerate(times):
+            fields = "".join(
+                f'<Attribute Name="{name}" AttributeType="Scalar" Center="Cell">'
+                f'<DataItem ItemType="HyperSlab" Dimensions="{g.ny} {g.nx}" Type="HyperSlab">'
+                f'<DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {g.ny} {g.nx}</DataItem>'
+                f'<DataItem Dimensions="{s} {g.ny} {g.nx}" NumberType="Float" Precision="8" '
+                f'Format="HDF">{h5name}:/gas/{name}</DataItem></DataItem></Attribute>'
+                for name in GAS_SERIES
+            )
+            frames.append(
+                f'<Grid Name="gas" GridType="Uniform"><Time Value="{float(t)!r}"/>'
+                f'<Topology TopologyType="2DCoRectMesh" Dimensions="{g.ny + 1} {g.nx + 1}"/>'
+                '<Geometry GeometryType="ORIGIN_DXDY">'
+                '<DataItem Dimensions="2" NumberType="Float" Format="XML">0 0</DataItem>'
+                f'<DataItem Dimensions="2" NumberType="Float" Format="XML">{g.dy!r} {g.dx!r}</DataItem>'
+                f"</Geometry>{fields}</Grid>"
+            )
+        return ('\n<Grid Name="gas" GridType="Collection" CollectionType="Temporal">\n'
+                + "\n".join(frames) + "\n</Grid>")

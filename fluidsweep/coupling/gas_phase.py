@@ -1,0 +1,94 @@
+"""The gas as a stage of one simulation: its grid and state, the fields particles sample, the step.
+
+Between gas steps the particles feel the gas through fixed fields (eps, u and grad p on their node
+sets, `exchange.particle_fields`) with their current velocity every DEM step (PHYSICS.md 7). A gas
+step, every `numerics.gas_substeps` DEM steps, maps the particles to eps and to the semi-implicit
+drag coefficients at their positions and velocities of that moment, advances the gas by
+gas_substeps x dt_DEM, and refreshes the fields. A scene without [gas] builds none of this.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fluidsweep.coupling.exchange import drag_coefficients, gas_coefficients, particle_fields, void_fraction
+from fluidsweep.gas import GasProperties, GasState, Grid, SimpleControls, pressure_drop, step
+from fluidsweep.physics.drag import DRAG_LAWS
+
+# Cells narrower than this many particle diameters are allowed with a warning: the void fraction of
+# a cell then swings with single particles (the usual rule is cells of at least 3 diameters).
+MIN_CELL_DIAMETERS = 3.0
+
+
+class GasPhase:
+    """The gas of a scene's [gas] table, coupled to the particles from `start()` on."""
+
+    def __init__(self, scene, dem_dt: float):
+        g, d, n = scene["gas"], scene["domain"], scene["numerics"]
+        nx, ny = g["cells"]
+        self.grid = Grid(nx, ny, d["width"], d["height"], d["thickness"])
+        self.props = GasProperties(g["density"], g["viscosity"], g["inlet_velocity"], d["gravity"])
+        self.controls = SimpleControls(
+            alpha_u=n["gas_relaxation_velocity"], alpha_p=n["gas_relaxation_pressure"],
+            tol=n["gas_tolerance"], max_iter=n["gas_max_iterations"])
+        self.substeps = n["gas_substeps"]
+        self.dt = self.substeps * dem_dt
+        self.law = DRAG_LAWS.index(g["drag"])
+        self.floor = g["void_fraction_floor"]
+        self.params = np.array([self.grid.dx, self.grid.dy, g["density"], g["viscosity"], self.law])
+        self.state: GasState | None = None  # None until the gas starts
+        self.floor_hits = 0  # cells clipped at the floor, summed over gas steps
+        self.not_converged = 0  # gas steps whose SIMPLE stopped at its iteration cap
+        self.last_report = None
+        self.fields = self.off_fields()
+        cell = min(self.grid.dx, self.grid.dy)
+        diameter = 2.0 * scene["particles"]["radius"]
+        self.warnings = []
+        if scene["particles"]["count"] and cell < MIN_CELL_DIAMETERS * diameter:
+            self.warnings.append(
+                f"gas cells are {cell / diameter:.2g} particle diameters wide, below the usual "
+                f"{MIN_CELL_DIAMETERS:g}: the void fraction swings with single particles; "
+                "use fewer gas.cells for a smoother coupling")
+
+    @staticmethod
+    def off_fields():
+        """Placeholder fields for steps without gas (the kernels skip them)."""
+        z = np.zeros((1, 1))
+        return (z, z, z, z, z)
+
+    @property
+    def active(self) -> bool:
+        return self.state is not None
+
+    def start(self, x, v, radius) -> None:
+        """Switch the gas on: plug flow through the bed as it is, then one gas step."""
+        eps, _ = void_fraction(x, radius, self.grid.nx, self.grid.ny, self.grid.dx, self.grid.dy,
+                               self.grid.depth, self.floor)
+        self.state = GasState.new(self.grid, eps, self.props.inlet_velocity)
+        self._refresh()
+        self.step(x, v, radius)
+
+    def restore(self, state: GasState) -> None:
+        """Continue from a checkpointed gas state."""
+        self.state = state
+        self._refresh()
+
+    def step(self, x, v, radius) -> None:
+        """One gas step of gas_substeps DEM steps with the particles as they are now."""
+        g, s = self.grid, self.state
+        eps, hits = void_fraction(x, radius, g.nx, g.ny, g.dx, g.dy, g.depth, self.floor)
+        self.floor_hits += hits
+        k = drag_coefficients(x, v, radius, *self.fields, g.dx, g.dy, self.props.density,
+                              self.props.viscosity, self.law)
+        kx, kvx, ky, kvy = gas_coefficients(x, v, k, g.nx, g.ny, g.dx, g.dy, g.depth)
+        self.last_report = step(g, s, self.dt, self.props, eps, s.eps, kx, ky, kvx, kvy, self.controls)
+        self.not_converged += not self.last_report.converged
+        self._refresh()
+
+    def _refresh(self) -> None:
+        s = self.state
+        ux_in, gpx, uy_in, gpy = particle_fields(s.p, s.ux, s.uy, self.grid.dx, self.grid.dy)
+        self.fields = (np.ascontiguousarray(s.eps), ux_in, gpx, uy_in, gpy)
+
+    def pressure_drop(self) -> float:
+        return pressure_drop(self.grid, self.state) if self.active else float("nan")
