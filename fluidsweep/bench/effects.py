@@ -8,7 +8,7 @@ from the same packed bed, where most pairs touch. From there each variant runs `
   dry, so it must cost what dry costs (DESIGN.md principle 1);
 - wet: water bridges, gamma = 0.07 N/m (the wet kernel, the bridge flag, the list out to R_a + R_b
   + h_c + skin); bridges form at every contact of the settled bed in the first step.
-Variants are timed in interleaved rounds (dry, off, wet, dry, off, wet, ...), each from a fresh
+Variants are timed in interleaved rounds (dry, off, wet; off, wet, dry; ...), each from a fresh
 `Simulation` whose JIT compilation happens before the clock starts; the table gives the median
 over the rounds and its ratio to dry, with the rounds' spread as the noise.
 """
@@ -89,9 +89,10 @@ def main(args) -> int:
     with tempfile.TemporaryDirectory(prefix="fluidsweep-bench-effects-") as tmp:
         x = settled_bed(args.n, args.settle_time, Path(tmp))
     samples: dict[str, list[dict]] = {v: [] for v in VARIANTS}
+    names = list(VARIANTS)
     for r in range(args.rounds):
-        for variant, gamma in VARIANTS.items():
-            m = time_variant(args.n, gamma, x, args.steps)
+        for variant in names[r % 3:] + names[:r % 3]:  # each round starts with the next variant
+            m = time_variant(args.n, VARIANTS[variant], x, args.steps)
             samples[variant].append(m)
             print(f"round {r + 1}/{args.rounds} {variant:4s}: {m['step_time_us']:8.1f} us/step", flush=True)
     rows = []
