@@ -162,6 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep_parser(sub)
     add_regime_map_parser(sub)
+
+    from fluidsweep.analysis.report import add_report_parser
+
+    add_report_parser(sub)
     return parser
 
 

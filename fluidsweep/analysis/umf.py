@@ -35,7 +35,7 @@ def pressure_drop_stats(t, dp, start_up: float, min_samples: int = 10) -> dict:
     dp = np.asarray(dp, dtype=float)
     if t.shape != dp.shape or t.ndim != 1:
         raise ValueError(f"t and pressure drop must be 1-D of equal length, got {t.shape} and {dp.shape}")
-    window = dp[t >= start_up]
+    window = dp[t >= start_up - 1e-12 * max(1.0, abs(start_up))]  # as the run summary's window
     need = max(int(min_samples), 3)
     if window.size < need:
         span = f"{t.min():g} to {t.max():g} s" if t.size else "nothing"

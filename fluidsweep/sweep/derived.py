@@ -65,6 +65,9 @@ def umf_by_surface_tension(
     if "pressure_drop_pa" not in timeseries:
         raise ValueError("the time series have no pressure_drop_pa: the cases ran without gas")
     ok = results[results["status"] == "ok"][["case_id", "surface_tension", "velocity", "gas_start_s"]]
+    if ok.duplicated(["surface_tension", "velocity"]).any():
+        raise ValueError("several ok cases share a surface tension and a velocity (another swept key, "
+                         "e.g. run.seed): pass the results of one series at a time")
     series = timeseries.merge(ok, on="case_id")
     series = series.assign(t=series["t"] - series["gas_start_s"])
     rows = []

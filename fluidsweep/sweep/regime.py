@@ -47,10 +47,7 @@ def regime_map(
     `transitions`: the lines of an adaptive study's transitions.json (velocity, Ca_g_lo, Ca_g_hi,
     Ca_g_transition); without it the transition is bracketed from the grid (`measured_transition`).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     u_dry, source = dry_umf(results, umf)
     frame = results.assign(rel=mixing_relative_to_dry(results))
@@ -63,7 +60,8 @@ def regime_map(
         found = pd.DataFrame(transitions, columns=["velocity", "Ca_g_lo", "Ca_g_hi", "Ca_g_transition"])
     found = found.dropna(subset=["velocity", "Ca_g_transition"]).astype(float).sort_values("velocity")
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), constrained_layout=True)
+    fig = Figure(figsize=(6.4, 4.8), constrained_layout=True)  # no pyplot: the user's backend is left alone
+    ax = fig.add_subplot()
     colour_range = np.nanmax(np.append(wet["rel"].to_numpy(dtype=float), 1.0))
     scatter = None
     plotted = {}
@@ -113,7 +111,6 @@ def regime_map(
         fig.colorbar(scatter, ax=ax, label="mixing rate / dry mixing rate at the same U")
     ax.legend(fontsize="small", loc="best")
     fig.savefig(out, dpi=150)
-    plt.close(fig)
     return {"u_mf_dry": u_dry, "u_mf_dry_source": source, "points": plotted}
 
 
