@@ -1,0 +1,356 @@
+"""Cohesion against the granular Bond number: `fluidsweep bench cohesion` (issue 3, thesis Fig. 4.1).
+
+A planar column of glass spheres (thesis material, d = 1 mm, one diameter thick) is released in a
+box under gravity and left until it comes to rest, dry and wet at surface tensions spanning
+Bo_g = F_c,max / (m g) = 2 pi R gamma / (m g) (`fluidsweep.numbers.bond_number`) from 0.03 to 30.
+Thesis 4.1 (after Nase et al. 2001): essentially no cohesive effect below Bo_g = 1, a sharp
+transition above it.
+
+- The column: `columns` spheres wide and `rows` high on a hexagonal lattice with every neighbour
+  touching (centre spacing 2R (1 - CONTACT_GAP)), so that the wet kernel forms a bridge at every
+  lattice contact on the first step (bridges form only on contact). A lattice is symmetric, so each
+  sphere gets a random initial velocity of PERTURBATION sqrt(g d) rms per in-plane component
+  (seeded): the seeds give the run-to-run spread.
+- The liquid: the default bridge volume (Vhat = 1e-3) and contact angle, viscosity VISCOSITY.
+  Bo_g compares static forces only. With water's viscosity the lubrication forces dissipate the
+  collapse and the heap ends taller than the dry one even at Bo_g = 0.03; the main series uses a
+  100 times less viscous liquid so that Bo_g is the only group that changes, and the full study
+  adds the water series beside it to show the difference.
+- Softened contacts: E x STIFFNESS_SCALE, so that the auto time step is large; the largest overlap
+  of each case is reported (a few % of d at the impacts, well below the engine's 10 % limit).
+- At rest: kinetic energy below REST_KE N m g d (rms speed 0.44 mm/s; checked every CHECK_EVERY s)
+  once MIN_TIME has passed (several free-fall times sqrt(2 H_0 / g) of the column: 0.05 s for 12
+  rows, 0.07 s for 24), or t_max.
+- The dry reference: spheres without rolling resistance and with friction 0.29 (just above the
+  tan 15 deg = 0.27 that a pyramid of three touching spheres needs to stand) form no heap: the dry
+  column spreads over the floor until the side walls stop it (in a wider box it creeps on to a
+  single layer and single spheres roll on). The box is therefore columns x rows / COVERAGE
+  diameters wide, so that the dry deposit covers the floor COVERAGE times and comes to rest against
+  the walls (60 d for 72 spheres). "Like dry" means: spreads as far as the dry column does.
+- Measures, final over initial: the height ratio H / H_0 (top of the highest sphere), the
+  centre-of-mass height ratio, and the runout sigma_x / sigma_x0 - 1, sigma_x the rms distance of
+  the centres from the column's axis: for a uniform layer of half-width L it is L / sqrt(3), so
+  this is (L - L_0) / L_0 of a layer, and unlike the outermost sphere it is not set by the few
+  spheres that roll away to the walls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fluidsweep.bench.accuracy import thesis_material
+from fluidsweep.bench.tables import fmt, markdown, write_csv
+from fluidsweep.engine import Simulation
+from fluidsweep.numbers import GRAVITY, bond_number
+from fluidsweep.scene import Scene
+
+CONTACT_GAP = 1e-10  # relative: centres 2R (1 - 1e-10) apart overlap by 1e-13 m, so bridges form
+PERTURBATION = 0.01  # rms initial speed per component, in units of sqrt(g d)
+STIFFNESS_SCALE = 1e-4  # E = 6.6 MPa
+VISCOSITY = 1e-5  # Pa s, main series: viscous forces negligible (see the module docstring)
+WATER_VISCOSITY = 1e-3  # Pa s
+REST_KE = 1e-5  # at rest: kinetic energy below this times N m g d
+CHECK_EVERY = 0.025  # s between rest checks
+MIN_TIME = 0.3  # s before a case may count as at rest
+COVERAGE = 1.2  # spheres in the column per diameter of box width
+
+FULL = {
+    "columns": 6,
+    "rows": (12, 24),
+    "seeds": 3,
+    "bond": (0.03, 0.1, 0.3, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 7.0, 10.0, 30.0),
+    "water": True,  # the water-viscosity series: the first `rows`, seed 0
+    "t_max": 1.5,
+}
+QUICK = {"columns": 6, "rows": (12,), "seeds": 2, "bond": (0.1, 10.0), "water": False, "t_max": 1.5}
+
+
+def hex_column(columns: int, rows: int, radius: float, x0: float) -> np.ndarray:
+    """Centres of a hexagonal column standing on the floor y = 0 in the plane z = R: row j holds
+    `columns` spheres from x0 + R, every other row shifted by R; neighbours touch (CONTACT_GAP)."""
+    s = 2.0 * radius * (1.0 - CONTACT_GAP)
+    j, i = np.divmod(np.arange(columns * rows), columns)
+    x = np.empty((columns * rows, 3))
+    x[:, 0] = x0 + radius + i * s + 0.5 * s * (j % 2)
+    x[:, 1] = radius + j * s * math.sqrt(3.0) / 2.0
+    x[:, 2] = radius
+    return x
+
+
+def gamma_for_bond(bond: float, material: dict) -> float:
+    """The surface tension that gives Bo_g = bond (Bo_g is proportional to gamma)."""
+    return bond / bond_number(material["radius"], material["density"], 1.0, GRAVITY)
+
+
+def box_width(columns: int, rows: int) -> int:
+    """Box width in diameters: the column's spheres cover the floor COVERAGE times."""
+    return round(columns * rows / COVERAGE)
+
+
+def column_scene(columns, rows, gamma, viscosity, seed, material=None) -> Scene:
+    """The released column in a box `box_width` diameters wide and two column heights tall."""
+    material = material or thesis_material()
+    r = material["radius"]
+    d = 2.0 * r
+    width = box_width(columns, rows) * d
+    x = hex_column(columns, rows, r, 0.5 * width - (columns + 0.5) * r)
+    v = np.zeros_like(x)
+    v[:, :2] = np.random.default_rng(seed).normal(0.0, PERTURBATION * math.sqrt(GRAVITY * d), (len(x), 2))
+    data = {
+        "name": "cohesion-column",
+        "domain": {"width": width, "height": 2.0 * (x[:, 1].max() + r), "thickness": d,
+                   "gravity": GRAVITY},
+        "particles": dict(material, positions=x.tolist(), velocities=v.tolist()),
+        "numerics": {"stiffness_scale": STIFFNESS_SCALE},
+        "run": {"duration": 0.0, "seed": seed},
+        "output": {"snapshots": False},
+    }
+    if gamma > 0.0:
+        data["liquid"] = {"surface_tension": gamma, "viscosity": viscosity}
+    return Scene.from_dict(data)
+
+
+def collapse(columns=6, rows=12, bond=0.0, viscosity=VISCOSITY, seed=0, t_max=1.5) -> dict:
+    """One column, dry (bond = 0) or wet at Bo_g = bond, released and run to rest: one table row."""
+    material = thesis_material()
+    r = material["radius"]
+    gamma = gamma_for_bond(bond, material) if bond > 0 else 0.0
+    sim = Simulation(column_scene(columns, rows, gamma, viscosity, seed, material))
+    s = sim.state
+    wet = sim.liquid is not None
+    h0, cm0 = s.x[:, 1].max() + r, s.x[:, 1].mean()
+    centre = 0.5 * sim.hi[0]
+    sigma0 = np.sqrt(np.mean((s.x[:, 0] - centre) ** 2))
+    bridges0 = int(np.count_nonzero(s.hist[:, 3])) if wet else 0
+    scale = s.n * s.mass.mean() * GRAVITY * 2.0 * r
+    chunk = max(1, round(CHECK_EVERY / sim.dt))
+    t0 = time.perf_counter()
+    ke = sim.kinetic_energy() / scale
+    while s.time < t_max:
+        sim.advance(chunk)
+        ke = sim.kinetic_energy() / scale
+        if ke < REST_KE and s.time >= MIN_TIME:
+            break
+    wall = time.perf_counter() - t0
+    return {
+        "rows": rows,
+        "columns": columns,
+        "box": box_width(columns, rows),
+        "viscosity": viscosity if wet else math.nan,
+        "seed": seed,
+        "gamma": gamma,
+        "bond": bond,
+        "height_ratio": (s.x[:, 1].max() + r) / h0,
+        "cm_ratio": s.x[:, 1].mean() / cm0,
+        "runout": np.sqrt(np.mean((s.x[:, 0] - centre) ** 2)) / sigma0 - 1.0,
+        "bridges_initial": bridges0,
+        "bridges_final": int(np.count_nonzero(s.hist[:, 3])) if wet else 0,
+        "t_end_s": s.time,
+        "at_rest": bool(ke < REST_KE),
+        "ke_end": ke,
+        "max_overlap": sim.max_overlap,
+        "dt_s": sim.dt,
+        "wall_s": wall,
+    }
+
+
+def study(cfg: dict, log=print) -> list[dict]:
+    """Every case of the study: per column height and seed the dry column and each Bo_g at
+    VISCOSITY; with cfg["water"] the first height's Bo_g series at WATER_VISCOSITY, seed 0."""
+    cases = [(rows, bond, VISCOSITY, seed) for rows in cfg["rows"] for seed in range(cfg["seeds"])
+             for bond in (0.0, *cfg["bond"])]
+    if cfg["water"]:
+        cases += [(cfg["rows"][0], bond, WATER_VISCOSITY, 0) for bond in cfg["bond"]]
+    out = []
+    for rows, bond, mu, seed in cases:
+        out.append(collapse(cfg["columns"], rows, bond, mu, seed, cfg["t_max"]))
+        c = out[-1]
+        log(f"{cfg['columns']} x {rows}, Bo_g {bond:g}, mu_l {mu:g}, seed {seed}: H/H0 "
+            f"{c['height_ratio']:.3f}, {c['t_end_s']:.2f} s simulated, {c['wall_s']:.1f} s wall")
+    return out
+
+
+def summarise(cases: list[dict]) -> list[dict]:
+    """Mean and sample sd over seeds of each (rows, viscosity, Bo_g), dry first in each height."""
+    groups: dict[tuple, list[dict]] = {}
+    for c in cases:
+        groups.setdefault((c["rows"], c["viscosity"], c["bond"]), []).append(c)
+    out = []
+    for (rows, mu, bond), same in groups.items():
+        row = {"rows": rows, "columns": same[0]["columns"], "box": same[0]["box"], "viscosity": mu,
+               "bond": bond, "gamma": same[0]["gamma"], "seeds": len(same),
+               "at_rest": all(c["at_rest"] for c in same)}
+        for key in ("height_ratio", "cm_ratio", "runout", "bridges_initial", "bridges_final",
+                    "max_overlap"):
+            vals = np.array([c[key] for c in same], dtype=float)
+            row[key] = float(vals.mean())
+            row[key + "_sd"] = float(vals.std(ddof=1)) if len(vals) > 1 else math.nan
+        out.append(row)
+    return sorted(out, key=lambda r: (r["rows"], not math.isnan(r["viscosity"]), r["viscosity"], r["bond"]))
+
+
+def dry_reference(summary: list[dict], rows: int) -> dict:
+    """The dry row of one column height."""
+    return next(r for r in summary if r["rows"] == rows and r["bond"] == 0.0)
+
+
+def _label(r: dict) -> str:
+    return f"{r['columns']} x {r['rows']}" + (
+        "" if math.isnan(r["viscosity"]) else f", mu_l = {r['viscosity']:g} Pa s")
+
+
+PLOTTED = {
+    "height_ratio": "final / initial height H / H_0",
+    "cm_ratio": "final / initial centre-of-mass height",
+    "runout": "runout sigma_x / sigma_x0 - 1",
+}
+
+
+def plot(summary: list[dict], path: Path) -> None:
+    """Height ratio, centre-of-mass height ratio and runout against Bo_g (log axis), one
+    series per column height and viscosity with the seeds' sd as error bars, the dry values as
+    horizontal lines, Bo_g = 1 marked. Writes path (PNG) and the same figure as SVG beside it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    series: dict[tuple, list[dict]] = {}
+    for r in summary:
+        if r["bond"] > 0:
+            series.setdefault((r["rows"], r["viscosity"]), []).append(r)
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colour = {rows: cycle[k % len(cycle)] for k, rows in enumerate(sorted({r["rows"] for r in summary}))}
+    for (rows, mu), pts in series.items():
+        style = "o-" if mu == VISCOSITY else "s:"
+        for ax, key in zip(axes, PLOTTED, strict=True):
+            sd = [0.0 if math.isnan(p[key + "_sd"]) else p[key + "_sd"] for p in pts]
+            ax.errorbar([p["bond"] for p in pts], [p[key] for p in pts], yerr=sd, fmt=style, ms=4,
+                        capsize=2, color=colour[rows], label=_label(pts[0]))
+    for rows in colour:
+        dry = dry_reference(summary, rows)
+        for ax, key in zip(axes, PLOTTED, strict=True):
+            ax.axhline(dry[key], ls="--", lw=1, color=colour[rows], label=f"dry, {dry['columns']} x {rows}")
+    for ax, name in zip(axes, PLOTTED.values(), strict=True):
+        ax.set_xscale("log")
+        ax.axvline(1.0, color="k", lw=0.8, ls=":", label="Bo_g = 1")
+        ax.set_xlabel("granular Bond number Bo_g = 2 pi R gamma / (m g)")
+        ax.set_ylabel(name)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Planar column of 1 mm glass spheres released under gravity, dry and wet (thesis Fig. 4.1)",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    fig.savefig(path.with_suffix(".svg"))
+    plt.close(fig)
+
+
+COLUMNS = {
+    "rows": "rows",
+    "box": "box (d)",
+    "viscosity": "mu_l (Pa s)",
+    "gamma": "gamma (N/m)",
+    "bond": "Bo_g",
+    "seeds": "seeds",
+    "height_ratio": "H/H0",
+    "height_ratio_sd": "sd",
+    "cm_ratio": "y_cm/y_cm0",
+    "runout": "runout",
+    "bridges_initial": "bridges t=0",
+    "bridges_final": "bridges end",
+    "max_overlap": "max overlap (/d)",
+    "at_rest": "at rest",
+}
+
+
+def transition(summary: list[dict], rows: int, viscosity: float = VISCOSITY) -> tuple[float, float]:
+    """(Bo_g up to which every mean height is within half a lattice row of the dry one, Bo_g from
+    which every mean height is above 90 % of the initial one) of one column height's series; NaN
+    where there is none."""
+    dry = dry_reference(summary, rows)
+    pts = sorted((r for r in summary if r["rows"] == rows and r["viscosity"] == viscosity),
+                 key=lambda r: r["bond"])
+    row_step = 0.5 * math.sqrt(3.0) / (1.0 + (rows - 1) * 0.5 * math.sqrt(3.0))  # one row in H/H0
+    like_dry = standing = math.nan
+    for r in pts:
+        if abs(r["height_ratio"] - dry["height_ratio"]) >= 0.5 * row_step:
+            break
+        like_dry = r["bond"]
+    for r in reversed(pts):
+        if r["height_ratio"] <= 0.9:
+            break
+        standing = r["bond"]
+    return like_dry, standing
+
+
+def report(summary: list[dict], cfg: dict, total: float) -> str:
+    """The markdown report: the table, the transitions read off it, and what each column means."""
+    lines = [
+        "# Cohesion against the granular Bond number",
+        "",
+        f"A planar hexagonal column of glass spheres (d = 1 mm, rho = 2600 kg/m^3, e = 0.9, mu = 0.29, "
+        f"E = 66 GPa x {STIFFNESS_SCALE:g}), {cfg['columns']} spheres wide, released at rest (perturbed, "
+        f"{PERTURBATION:g} sqrt(g d) rms) in a box `box` diameters wide (the dry deposit covers its floor "
+        f"{COVERAGE:g} times), run until its kinetic "
+        f"energy is below {REST_KE:g} N m g d (at most {cfg['t_max']:g} s). Liquid: Vhat = 1e-3, "
+        "theta = 0; Bo_g = 2 pi R gamma / (m g) (fluidsweep.numbers.bond_number). Values are means "
+        "over the seeds, sd their sample standard deviation.",
+        "",
+        markdown(summary, COLUMNS),
+        "",
+    ]
+    for rows in cfg["rows"]:
+        like_dry, standing = transition(summary, rows)
+        lines.append(
+            f"{cfg['columns']} x {rows}, mu_l = {VISCOSITY:g} Pa s: the mean height is the dry one (within "
+            f"half a lattice row) up to Bo_g = {fmt(like_dry)}; the column keeps more than 90 % of its "
+            f"height from Bo_g = {fmt(standing)} on."
+        )
+    lines += [
+        "",
+        "## Columns",
+        "- H/H0: top of the highest sphere at rest over its initial height; y_cm/y_cm0: the same for the "
+        "centre of mass.",
+        "- runout: sigma_x / sigma_x0 - 1, sigma_x the rms distance of the centres from the column's axis "
+        "((L - L_0) / L_0 for a uniform layer of half-width L); the dry column's is set by the walls.",
+        "- bridges: liquid bridges at the start (every lattice contact) and at rest.",
+        "- max overlap: the largest overlap in the run over the diameter.",
+        "",
+        f"Total wall time: {total:.0f} s.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="bench-results/cohesion",
+                        help="folder for the CSV, markdown and plot")
+    parser.add_argument("--quick", action="store_true",
+                        help="one 6 x 12 column, dry and Bo_g 0.1 and 10, two seeds (for tests)")
+    parser.add_argument("--seeds", type=int, help=f"seeds per case (default {FULL['seeds']})")
+
+
+def main(args: argparse.Namespace) -> int:
+    wall0 = time.perf_counter()
+    cfg = dict(QUICK if args.quick else FULL)
+    if args.seeds is not None:
+        cfg["seeds"] = args.seeds
+    cases = study(cfg)
+    summary = summarise(cases)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / "cases.csv", cases)
+    write_csv(out / "cohesion.csv", summary)
+    plot(summary, out / "cohesion.png")
+    text = report(summary, cfg, time.perf_counter() - wall0)
+    (out / "cohesion.md").write_text(text)
+    print(text)
+    print(f"results in {out}")
+    return 0
