@@ -153,17 +153,24 @@ def test_unmeasurable_series_have_no_rate():
     rng = np.random.default_rng(3)
     flat = 0.45 + NOISE * rng.standard_normal(len(T))  # a dry bed that does not mix
     fit = fit_mixing_rate(T, flat)
-    assert fit["status"] == "no_decay" and math.isnan(fit["mixing_rate_per_s"])
+    assert fit["status"] == "no_mixing" and fit["mixing_rate_per_s"] == 0.0
     # flat series: a false "ok" needs the amplitude and the rate both 2 standard errors above zero
     # by chance (at most the one-sided 2.3 % of either alone; 0 of 300 seeds in development)
     false_ok = sum(fit_mixing_rate(T, 0.45 + NOISE * np.random.default_rng(1000 + s).standard_normal(
         len(T)))["status"] == "ok" for s in range(100))
     assert false_ok <= 2
     rising = I_INF + 0.3 * (1 - np.exp(-5 * T)) + NOISE * rng.standard_normal(len(T))
-    assert fit_mixing_rate(T, rising)["status"] == "no_decay"
+    assert fit_mixing_rate(T, rising)["status"] == "no_mixing"
+    # a real but tiny decay (5 % of the way to a random mixture) in little noise: well determined,
+    # but a bed that did not mix; its rate is 0, not the fast wobble the fit finds
+    wobble = 0.456 - 0.05 * (0.456 - 0.1118) * (1 - np.exp(-60 * T)) + 1e-5 * rng.standard_normal(len(T))
+    still = fit_mixing_rate(T, wobble)
+    assert still["status"] == "no_mixing" and still["mixing_rate_per_s"] == 0.0
+    assert "did not mix" in still["reason"]
     # a decay much slower than the run: I_inf and k cannot be told apart
     slow = fit_mixing_rate(T, synthetic(4, rate=0.05))
-    assert slow["status"] in ("unresolved", "no_decay") and math.isnan(slow["mixing_rate_per_s"])
+    assert (slow["status"] == "unresolved" and math.isnan(slow["mixing_rate_per_s"])) or (
+        slow["status"] == "no_mixing" and slow["mixing_rate_per_s"] == 0.0)
     # a decay over before the second output (1/k = 2 ms, outputs every 25 ms): without the
     # resolution check about a third of these fits came out "ok" at ~130 +- 30 /s; none may now
     for s in range(20):

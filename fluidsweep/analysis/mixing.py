@@ -23,6 +23,11 @@ MIN_POINTS = 5  # fewer points than this (3 parameters + 2 degrees of freedom) c
 # on synthetic series up to k dt = 2, tests/test_mixing.py)
 MAX_RATE_TIMES_INTERVAL = 2.0
 SIGNIFICANCE = 2.0  # a fitted amplitude or rate below 2 standard errors is not a measurement
+# A bed whose intensity falls by less than this fraction of the way from I_0 to a random mixture did
+# not mix: its rate is 0, whatever an exponential fitted to that small wobble says (a cohesive bed
+# that barely moves gives a tiny, well-determined and fast "decay" otherwise)
+MIN_MIXED_FRACTION = 0.1
+RANDOM_INTENSITY = math.sqrt(0.25 / NEIGHBOURS)  # sqrt(p (1 - p) / k) at p = 1/2
 
 
 def segregation_intensity(x, color, k: int = NEIGHBOURS) -> float:
@@ -54,9 +59,10 @@ def fit_mixing_rate(t, intensity) -> dict:
     the residuals estimate it, assuming independent residuals of equal variance.
 
     Returns mixing_rate_per_s, mixing_rate_stderr, intensity_initial (I_0), intensity_final (I_inf),
-    n_points, status and reason. status is "ok", or, with NaN rate and error:
-    "not_enough_data" (fewer than MIN_POINTS finite points), "no_decay" (the fitted amplitude
-    I_0 - I_inf is not SIGNIFICANCE standard errors above zero: flat within noise, or rising) or
+    n_points, status and reason. status is "ok"; or "no_mixing", with rate 0 and NaN error (the
+    fitted amplitude I_0 - I_inf is not SIGNIFICANCE standard errors above zero: flat within noise,
+    or rising; or it is under MIN_MIXED_FRACTION of the way from I_0 to a random mixture); or, with
+    NaN rate and error: "not_enough_data" (fewer than MIN_POINTS finite points) or
     "unresolved" (a decay, but its rate is within SIGNIFICANCE standard errors of zero: slower than
     the run or faster than the output interval; or k times the first output interval is above
     MAX_RATE_TIMES_INTERVAL). Where status is not "ok", intensity_initial and
@@ -94,23 +100,29 @@ def fit_mixing_rate(t, intensity) -> dict:
         cost = float(((design @ (c_inf, amp) - y) ** 2).sum())
         if cost < best[0]:
             best = (cost, (c_inf, c_inf + amp, k0))
+    still = out | {"mixing_rate_per_s": 0.0, "status": "no_mixing"}
     if best[1][1] <= best[1][0]:
-        return out | {"status": "no_decay", "reason": "the series rises: the best exponential grows"}
+        return still | {"reason": "the series rises: the best exponential grows"}
     try:
         with warnings.catch_warnings():  # an unidentifiable fit gives inf covariance: judged below
             warnings.simplefilter("ignore", OptimizeWarning)
             (i_inf, i_0, rate), cov = curve_fit(_decay, t, y, p0=best[1],
                                                 bounds=([-np.inf, -np.inf, 0.0], np.inf), method="trf")
     except (RuntimeError, ValueError):
-        return out | {"status": "no_decay", "reason": "the least-squares fit did not converge"}
+        return out | {"status": "unresolved", "reason": "the least-squares fit did not converge"}
     err = np.sqrt(np.abs(np.diag(cov)))
     # stderr of the amplitude A = I_0 - I_inf: var(I_0) + var(I_inf) - 2 cov(I_0, I_inf)
     amp_err = math.sqrt(abs(cov[0, 0] + cov[1, 1] - 2.0 * cov[0, 1]))
     if not (i_0 - i_inf > SIGNIFICANCE * amp_err):
-        return out | {
-            "status": "no_decay",
+        return still | {
             "reason": f"fitted amplitude {i_0 - i_inf:.3g} is not {SIGNIFICANCE:g} standard errors "
                       f"({amp_err:.3g}) above zero: flat within noise or rising",
+        }
+    if i_0 - i_inf < MIN_MIXED_FRACTION * (i_0 - RANDOM_INTENSITY):
+        return still | {
+            "reason": f"the intensity fell by {i_0 - i_inf:.3g}, under {MIN_MIXED_FRACTION:g} of the way "
+                      f"from I_0 = {i_0:.3g} to a random mixture ({RANDOM_INTENSITY:.3g}): "
+                      "the bed did not mix",
         }
     if not (rate > SIGNIFICANCE * err[2]):
         return out | {
