@@ -376,8 +376,7 @@ def _row(sim: Simulation, phase: str, max_overlap: float, coloured: bool) -> dic
         row["n_bridges"] = int(np.count_nonzero(s.hist[:, 3]))
     if sim.gas is not None:
         row["pressure_drop_pa"] = sim.gas.pressure_drop()
-        report = sim.gas.last_report
-        row["gas_iterations"] = report.iterations if report is not None and sim.gas.active else 0
+        row["gas_iterations"] = sim.gas.state.last_iterations if sim.gas.active else 0
     return row
 
 

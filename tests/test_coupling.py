@@ -85,7 +85,6 @@ def test_drag_reaction_on_the_gas_is_exactly_minus_the_drag_on_the_particles():
     gas = np.array([-(kx * ux - kvx).sum() * vol, -(ky * uy - kvy).sum() * vol])
     scale = np.abs(f[:, :2]).sum()
     assert np.abs(gas + f[:, :2].sum(axis=0)).max() <= 1e-12 * scale
-    assert np.all(kx[:, [0, -1]] == 0) and np.all(ky[[0, -1], :] == 0)  # fixed boundary faces get nothing
 
 
 def test_pressure_gradient_force_is_minus_volume_times_gradient():

@@ -2,16 +2,18 @@
 
 Grid: nx x ny cells of dx x dy and depth T (the box's thickness); fields as in `fluidsweep.gas`:
 eps and p at centres (ny, nx), u_x on x faces (ny, nx + 1), u_y on y faces (ny + 1, nx). Particles
-couple to the centres (eps) and to the interior faces (u, grad p) through the bilinear weights of
-`fluidsweep.coupling.mapping`; the boundary faces, whose velocities the boundary conditions fix,
-receive nothing.
+couple to the centres (eps) and to all faces (u, grad p) through the bilinear weights of
+`fluidsweep.coupling.mapping`: on a boundary face they see its fixed velocity and the pressure
+gradient of the face next to it, and their reaction there goes to the boundary (the solver leaves
+boundary entries out), so that the first interior face takes the drag of its own control volume
+only.
 
 Per DEM step (`particle_gas_forces`): each particle gets F = K (u - v) - V_p grad p, K from the drag
 law at its interpolated eps and slip (eq 2-20) and grad p the pressure gradient at its position
 (the force that goes with the eps grad p form of eq 2-28, "model A"). Per gas step
 (`gas_coefficients`): the semi-implicit reaction on the gas, -K_f (u_f - vbar_f) on face f with
 K_f = sum_i w_if K_i / (dx dy T) and K_f vbar_f = sum_i w_if K_i v_i / (dx dy T), whose total over
-the faces is exactly minus the total drag on the particles at the same velocities.
+all faces is exactly minus the total drag on the particles at the same velocities.
 """
 
 import math
@@ -47,10 +49,18 @@ def void_fraction(x, radius, nx, ny, dx, dy, depth, floor):
 
 
 def particle_fields(p, ux, uy, dx, dy):
-    """The fields particles sample, on their node sets: u_x and dp/dx on the interior x faces,
-    u_y and dp/dy on the interior y faces (contiguous copies, fixed between gas steps)."""
-    return (np.ascontiguousarray(ux[:, 1:-1]), np.ascontiguousarray(np.diff(p, axis=1) / dx),
-            np.ascontiguousarray(uy[1:-1, :]), np.ascontiguousarray(np.diff(p, axis=0) / dy))
+    """The fields particles sample, on all faces: u_x and dp/dx on the x faces (ny, nx+1), u_y and
+    dp/dy on the y faces (ny+1, nx); boundary faces carry their boundary velocity and the pressure
+    gradient of the adjacent interior face."""
+    gpx = np.empty(ux.shape)
+    gpx[:, 1:-1] = np.diff(p, axis=1) / dx
+    gpx[:, 0] = gpx[:, 1]
+    gpx[:, -1] = gpx[:, -2]
+    gpy = np.empty(uy.shape)
+    gpy[1:-1] = np.diff(p, axis=0) / dy
+    gpy[0] = gpy[1]
+    gpy[-1] = gpy[-2]
+    return np.ascontiguousarray(ux), gpx, np.ascontiguousarray(uy), gpy
 
 
 @njit(cache=True)
@@ -71,7 +81,7 @@ def sample(xp, yp, eps, ux_in, gpx, uy_in, gpy, dx, dy):
 def particle_gas_forces(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law, f):
     """Add drag K (u - v) and the pressure-gradient force -V_p grad p to f (eq 2-20, PHYSICS.md 6).
 
-    eps (ny, nx); ux_in, gpx (ny, nx - 1); uy_in, gpy (ny - 1, nx): see `particle_fields`. The gas
+    eps (ny, nx); ux_in, gpx (ny, nx + 1); uy_in, gpy (ny + 1, nx): see `particle_fields`. The gas
     has no velocity along z, so the drag there is -K v_z.
     """
     for p in range(x.shape[0]):
@@ -103,25 +113,20 @@ def drag_coefficients(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, 
 @njit(cache=True)
 def gas_coefficients(x, v, k, nx, ny, dx, dy, depth):
     """The semi-implicit drag on the gas per unit volume: (K_x, KV_x) on the x faces (ny, nx + 1) and
-    (K_y, KV_y) on the y faces (ny + 1, nx), zero on the boundary faces; the gas momentum source on
-    face f is -(K_f u_f - KV_f)."""
+    (K_y, KV_y) on the y faces (ny + 1, nx); the gas momentum source on interior face f is
+    -(K_f u_f - KV_f), the boundary faces' entries are the boundaries' share (the solver ignores them)."""
     kx = np.zeros((ny, nx + 1))
     kvx = np.zeros((ny, nx + 1))
     ky = np.zeros((ny + 1, nx))
     kvy = np.zeros((ny + 1, nx))
     _, (fx0, fy0, fnx, fny), (gx0, gy0, gnx, gny) = node_sets(nx, ny, dx, dy)
     inv = 1.0 / (dx * dy * depth)
-    # interior faces are the views kx[:, 1:nx] and ky[1:ny, :]
-    kx_in = kx[:, 1:nx]
-    kvx_in = kvx[:, 1:nx]
-    ky_in = ky[1:ny, :]
-    kvy_in = kvy[1:ny, :]
     for p in range(x.shape[0]):
         kp = k[p] * inv
         i, j, wx, wy = weights(x[p, 0], x[p, 1], fx0, fy0, dx, dy, fnx, fny)
-        scatter(kx_in, i, j, wx, wy, kp)
-        scatter(kvx_in, i, j, wx, wy, kp * v[p, 0])
+        scatter(kx, i, j, wx, wy, kp)
+        scatter(kvx, i, j, wx, wy, kp * v[p, 0])
         i, j, wx, wy = weights(x[p, 0], x[p, 1], gx0, gy0, dx, dy, gnx, gny)
-        scatter(ky_in, i, j, wx, wy, kp)
-        scatter(kvy_in, i, j, wx, wy, kp * v[p, 1])
+        scatter(ky, i, j, wx, wy, kp)
+        scatter(kvy, i, j, wx, wy, kp * v[p, 1])
     return kx, kvx, ky, kvy

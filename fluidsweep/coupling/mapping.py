@@ -1,15 +1,23 @@
 """Bilinear (cloud-in-cell) weights between particles and the nodes of a regular 2D grid.
 
 The gas lives on three node sets of the staggered grid (nx x ny cells of dx x dy): cell centres
-(p, eps), interior x faces (u_x) and interior y faces (u_y). A particle at (x, y) gets weights on the
-four nodes around it, bilinear in its position, so a quantity deposited or interpolated with them
-changes continuously as the particle crosses a face (PHYSICS.md 6: no jumps). Within half a node
-spacing of the outermost nodes the position is clamped to them, so the weight of a node that does
-not exist (outside the box, or a boundary face whose value is fixed) goes to the nearest one that
-does: the four weights always sum to 1 and every deposited quantity is conserved.
+(p, eps), x faces (u_x, the side walls included) and y faces (u_y, the inlet and outlet included).
+A particle at (x, y) gets weights on the four nodes around it, bilinear in its position, so a
+quantity deposited or interpolated with them changes continuously as the particle crosses a face
+(PHYSICS.md 6: no jumps). Within half a cell of the walls the cell-centre nodes (and the face nodes
+across the staggered direction) are clamped to the outermost ones: the four weights always sum to 1
+and every deposited quantity is conserved.
+
+The face node sets run to the boundary faces so that each face's weights cover exactly its own
+control volume, the half cell at a boundary going to the boundary face: clamped to the first
+interior face instead, a particle in that half cell would add its drag to that face's control
+volume and sample its pressure gradient, which the extra drag raises by half (a uniform bed's first
+and last interior faces would then carry 1.5 cells of particles).
 
 Depositing with the weights that interpolate is what makes the momentum exchange exactly Newton's
-third law: the gas receives sum_i w_if F_i, whose total is sum_i F_i.
+third law: sum_i w_if F_i over all faces is sum_i F_i; the gas takes the interior faces' part and the
+boundaries, whose velocities are fixed, the rest (the walls, the distributor and the outlet
+pressure), as a finite-volume grid without control volumes there must.
 
 A node set is (x0, y0, dx, dy, nx, ny): node (j, i) at (x0 + i dx, y0 + j dy), arrays (ny, nx).
 """
@@ -21,8 +29,8 @@ from numba import njit
 
 @njit(cache=True)
 def node_sets(nx, ny, dx, dy):
-    """The (x0, y0, nx, ny) of the centre, interior-x-face and interior-y-face node sets."""
-    return (0.5 * dx, 0.5 * dy, nx, ny), (dx, 0.5 * dy, nx - 1, ny), (0.5 * dx, dy, nx, ny - 1)
+    """The (x0, y0, nx, ny) of the centre, x-face and y-face node sets (boundary faces included)."""
+    return (0.5 * dx, 0.5 * dy, nx, ny), (0.0, 0.5 * dy, nx + 1, ny), (0.5 * dx, 0.0, nx, ny + 1)
 
 
 @njit(cache=True)

@@ -93,6 +93,7 @@ class GasState:
     time: float = 0.0
     steps: int = 0
     iterations: int = 0  # SIMPLE iterations summed over all steps
+    last_iterations: int = 0  # SIMPLE iterations of the last step
 
     @classmethod
     def new(cls, grid: Grid, eps=1.0, inlet_velocity: float = 0.0) -> GasState:

@@ -306,6 +306,7 @@ def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_
     state.time += 0.0 if math.isinf(dt) else dt
     state.steps += 1
     state.iterations += it
+    state.last_iterations = it
     if not converged and controls.raise_on_failure:
         raise GasNotConverged(report.message)
     return report

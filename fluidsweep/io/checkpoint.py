@@ -14,7 +14,7 @@ from fluidsweep.io.files import atomic_path
 
 FORMAT = 2
 GAS_ARRAYS = ("p", "ux", "uy", "eps", "eps_old")
-GAS_SCALARS = ("time", "steps", "iterations")
+GAS_SCALARS = ("time", "steps", "iterations", "last_iterations")
 
 
 def write_checkpoint(path: str | Path, state: DemState, extra: dict, gas: GasState | None = None) -> None:
@@ -57,4 +57,5 @@ def read_gas_checkpoint(path: str | Path) -> GasState | None:
         g = h5["gas"]
         return GasState(**{name: np.ascontiguousarray(g[name][...]) for name in GAS_ARRAYS},
                         time=float(g.attrs["time"]), steps=int(g.attrs["steps"]),
-                        iterations=int(g.attrs["iterations"]))
+                        iterations=int(g.attrs["iterations"]),
+                        last_iterations=int(g.attrs["last_iterations"]))

@@ -1,0 +1,331 @@
+"""What accuracy costs in time, for the gas: `fluidsweep bench gas` (issue 4).
+
+A small bubbling bed (demo-bed-like: `particles` glass spheres of 1 mm, E softened by
+numerics.stiffness_scale, in a `width` x `height` x 1 mm box, exactly planar) is poured and settled
+once with the gas off; every variant starts from a copy of that settled state (`Simulation(scene,
+state)`), so differences between variants come from the knob, not from the pour. The gas starts at
+once with superficial velocity `velocity` (about 1.8 u_mf, Wen-Yu u_mf = 0.55 m/s for these
+spheres). Three knobs are varied one at a time around BASE:
+- grid resolution: `cells_across` square cells across the width (gas.cells = [nx, round(H nx / W)]);
+- numerics.gas_substeps: DEM steps per gas step (gas dt = substeps x DEM dt);
+- numerics.gas_tolerance: SIMPLE's stopping residual.
+Each knob's reference is its most accurate value (finest grid, fewest substeps, tightest tolerance)
+with the other knobs at BASE.
+
+Measured per variant, after `startup` s of gas (left out): the bed pressure drop Delta P (PHYSICS.md
+7) sampled every `sample_interval` s (right after a gas step) over `window` s; its mean and standard
+deviation; the CPU and wall time of `Simulation.advance` per simulated second (gas on).
+
+Noise. Delta P of a bubbling bed fluctuates with a correlation time of bubbles, so its mean and std
+over a finite window are uncertain. Their standard errors come from batch means: the window is cut
+into `batches` equal batches, se(mean) = sd(batch means) / sqrt(B), and for the std the batch
+variances about the window mean give se(var) the same way and se(std) = se(var) / (2 std) (delta
+method). A difference from the reference carries sqrt(se^2 + se_ref^2) (the runs decorrelate: the
+bed is chaotic). The "repeat" group reruns BASE from the settled bed with the velocities perturbed
+by `perturbation` m/s: its difference from BASE is chaos alone and shows whether the stated errors
+are honest.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fluidsweep.bench.tables import fmt, markdown, write_csv
+from fluidsweep.engine import RunFailed, Simulation
+from fluidsweep.numbers import u_mf_wen_yu
+from fluidsweep.scene import Scene
+
+FULL = {
+    "particles": 300,
+    "width": 0.020,
+    "height": 0.060,
+    "velocity": 1.0,
+    "settle_time": 0.25,
+    "startup": 0.1,
+    "window": 0.5,
+    "sample_interval": 1e-3,
+    "batches": 8,
+}
+QUICK = {
+    "particles": 60,
+    "width": 0.010,
+    "height": 0.020,
+    "velocity": 1.0,
+    "settle_time": 0.02,
+    "startup": 0.002,
+    "window": 0.006,
+    "sample_interval": 2.5e-4,
+    "batches": 4,
+}
+BASE = {"cells_across": 10, "gas_substeps": 10, "gas_tolerance": 1e-6}
+KNOBS = {
+    "cells_across": (5, 10, 20),
+    "gas_substeps": (5, 10, 20, 50),
+    "gas_tolerance": (1e-8, 1e-6, 1e-4, 1e-3),
+}
+QUICK_BASE = {"cells_across": 5, "gas_substeps": 10, "gas_tolerance": 1e-6}
+QUICK_KNOBS = {"cells_across": (5, 10), "gas_substeps": (10, 20), "gas_tolerance": (1e-6, 1e-4)}
+MOST_ACCURATE = {"cells_across": max, "gas_substeps": min, "gas_tolerance": min}
+STIFFNESS_SCALE = 1e-3
+PERTURBATION = 1e-6  # m/s, the repeat's velocity perturbation
+
+
+def bed_scene(cfg: dict, setting: dict | None) -> Scene:
+    """The bench bed; with a setting {cells_across, gas_substeps, gas_tolerance}, its [gas] table
+    and gas numerics (the gas starts at settle_time), without one the dry pour."""
+    w, h = cfg["width"], cfg["height"]
+    data = {
+        "name": "bench-gas",
+        "domain": {"width": w, "height": h, "thickness": 0.001},
+        "particles": {"count": cfg["particles"]},
+        "numerics": {"stiffness_scale": STIFFNESS_SCALE},
+        "run": {"settle_time": cfg["settle_time"], "duration": 0.0},
+        "output": {"snapshots": False},
+    }
+    if setting is not None:
+        nx = setting["cells_across"]
+        data["gas"] = {"inlet_velocity": cfg["velocity"], "cells": [nx, max(2, round(h * nx / w))]}
+        data["numerics"] |= {k: setting[k] for k in ("gas_substeps", "gas_tolerance")}
+    return Scene.from_dict(data)
+
+
+def settle(cfg: dict):
+    """Pour and settle the bed once, gas off: the DEM state every variant starts from."""
+    sim = Simulation(bed_scene(cfg, None))
+    sim.advance(round(cfg["settle_time"] / sim.dt))
+    return sim.state, sim.dt
+
+
+def batch_errors(x: np.ndarray, batches: int) -> tuple[float, float]:
+    """Batch-means standard errors of the mean and of the standard deviation of a correlated series.
+
+    x is cut into `batches` equal consecutive batches (the oldest remainder dropped). se(mean) =
+    sd(batch means) / sqrt(B); with v_b the mean squared deviation of batch b from the overall mean,
+    se(var) = sd(v_b) / sqrt(B) and se(std) = se(var) / (2 std).
+    """
+    m = x.size // batches
+    if m < 2:
+        raise ValueError(f"{x.size} samples cannot form {batches} batches of 2 or more")
+    y = x[x.size - m * batches :].reshape(batches, m)
+    mean = y.mean()
+    v = ((y - mean) ** 2).mean(axis=1)
+    se_mean = y.mean(axis=1).std(ddof=1) / math.sqrt(batches)
+    se_var = v.std(ddof=1) / math.sqrt(batches)
+    return float(se_mean), float(se_var / (2.0 * math.sqrt(v.mean())))
+
+
+def correlation_time(x: np.ndarray, interval: float) -> float:
+    """Integrated autocorrelation time interval (1/2 + sum_k rho_k) of a series sampled every
+    `interval`, the sum stopped at the first rho_k <= 0; batch means are trustworthy when a batch is
+    much longer than it (the variance of the mean is 2 tau sigma^2 / T for a window T)."""
+    y = x - x.mean()
+    f = np.fft.rfft(y, 2 * y.size)
+    acov = np.fft.irfft(f * f.conj())[: y.size]
+    if acov[0] <= 0.0:
+        return 0.0
+    rho = acov[1:] / acov[0]
+    stop = np.flatnonzero(rho <= 0.0)
+    return float(interval * (0.5 + rho[: stop[0] if stop.size else rho.size].sum()))
+
+
+def bed_weight(sim: Simulation) -> float:
+    """Delta P the bed must carry when fluidised: its buoyant weight per area (rho_s - rho_g) N V_p g
+    / (W T) plus the gas's own head rho_g g H, which the measured Delta P includes (PHYSICS.md 7)."""
+    s, g, d = sim.state, sim.scene["gas"], sim.scene["domain"]
+    volume = float(np.sum(4.0 / 3.0 * math.pi * s.radius**3))
+    rho_s = sim.scene["particles"]["density"]
+    return ((rho_s - g["density"]) * volume * d["gravity"] / (d["width"] * d["thickness"])
+            + g["density"] * d["gravity"] * d["height"])
+
+
+def measure(cfg: dict, setting: dict, settled, dt: float, substep_lcm: int, perturb: float = 0.0):
+    """One variant from the settled state: (its row: Delta P statistics with their batch-means errors,
+    cost; its Delta P series as rows of the series table)."""
+    sim = Simulation(bed_scene(cfg, setting), copy.deepcopy(settled))
+    if not math.isclose(sim.dt, dt, rel_tol=1e-12):
+        raise RuntimeError(f"variant {setting} has dt {sim.dt:.6g} s, the settled bed {dt:.6g} s")
+    if perturb:
+        v = sim.state.v
+        v[:, :2] += perturb * np.random.default_rng(1).standard_normal((len(v), 2))
+    every = substep_lcm * max(1, round(cfg["sample_interval"] / (dt * substep_lcm)))
+    skip = math.ceil(cfg["startup"] / (every * dt))
+    samples = math.ceil(cfg["window"] / (every * dt))
+    cells = sim.gas.grid
+    row = dict(setting, cells=f"{cells.nx} x {cells.ny}", gas_dt_s=sim.gas.dt, weight_pa=bed_weight(sim),
+               cell_diameters=cells.dx / (2 * sim.state.radius.max()))
+    dp = np.empty(samples)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        sim.advance(skip * every)
+        for k in range(samples):
+            sim.advance(every)
+            dp[k] = sim.gas.pressure_drop()
+    except RunFailed as exc:
+        return dict(row, status=f"failed: {exc}"), []
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    simulated = (skip + samples) * every * dt
+    se_mean, se_std = batch_errors(dp, cfg["batches"])
+    gas = sim.gas
+    tau = correlation_time(dp, every * dt)
+    t = (skip + 1 + np.arange(samples)) * every * dt  # since the gas start
+    series = [dict(setting, perturbed=bool(perturb), t_gas_s=a, pressure_drop_pa=b)
+              for a, b in zip(t, dp, strict=True)]
+    return dict(
+        row,
+        status="ok",
+        samples=samples,
+        mean_pa=float(dp.mean()),
+        se_mean_pa=se_mean,
+        std_pa=float(dp.std(ddof=1)),
+        se_std_pa=se_std,
+        mean_over_weight=float(dp.mean()) / row["weight_pa"],
+        tau_s=tau,
+        batch_over_tau=cfg["window"] / cfg["batches"] / tau if tau > 0 else math.inf,
+        iterations_per_step=gas.state.iterations / gas.state.steps,
+        not_converged=gas.not_converged,
+        floor_hits=gas.floor_hits,
+        cpu_per_sim_s=cpu / simulated,
+        wall_per_sim_s=wall / simulated,
+    ), series
+
+
+def compare(rows: list[dict], ref: int) -> list[dict]:
+    """The rows with their differences from rows[ref] and the differences' combined sampling errors
+    (0 for the reference itself, which is the same run)."""
+    base, out = rows[ref], []
+    for i, r in enumerate(rows):
+        r = dict(r, reference=i == ref)
+        if r["status"] == "ok" and base["status"] == "ok":
+            for key in ("mean", "std"):
+                r[f"d_{key}_pa"] = r[f"{key}_pa"] - base[f"{key}_pa"]
+                se = math.hypot(r[f"se_{key}_pa"], base[f"se_{key}_pa"])
+                r[f"d_{key}_err_pa"] = 0.0 if i == ref else se
+            r["cpu_vs_ref"] = r["cpu_per_sim_s"] / base["cpu_per_sim_s"]
+        out.append(r)
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="bench-results/gas", help="folder for the CSV and markdown")
+    parser.add_argument(
+        "--quick", action="store_true", help="a tiny bed, two values a knob (for tests, not for numbers)"
+    )
+    for key, text in (("window", "measured simulated time per variant, s"),
+                      ("startup", "gas time left out before the window, s"),
+                      ("velocity", "superficial gas velocity, m/s")):
+        parser.add_argument(f"--{key}", type=float, help=f"{text} (default {FULL[key]})")
+    parser.add_argument("--batches", type=int, help=f"batch means per error (default {FULL['batches']})")
+
+
+def main(args: argparse.Namespace) -> int:
+    wall0 = time.perf_counter()
+    cfg = dict(QUICK if args.quick else FULL)
+    for key in ("window", "startup", "velocity", "batches"):
+        if getattr(args, key) is not None:
+            cfg[key] = getattr(args, key)
+    base, knobs = (QUICK_BASE, QUICK_KNOBS) if args.quick else (BASE, KNOBS)
+    settings = {tuple(base.items()): dict(base)}
+    for knob, values in knobs.items():
+        for v in values:
+            s = dict(base, **{knob: v})
+            settings.setdefault(tuple(s.items()), s)
+    lcm = math.lcm(*{s["gas_substeps"] for s in settings.values()})
+    settled, dt = settle(cfg)
+    runs, series = {}, []
+    for key, s in settings.items():
+        runs[key], one = measure(cfg, s, settled, dt, lcm)
+        series += one
+        print(f"gas: {s}: {runs[key]['status']}", flush=True)
+    repeat, one = measure(cfg, base, settled, dt, lcm, PERTURBATION)
+    series += one
+    print(f"gas: {base}, perturbed start: {repeat['status']}", flush=True)
+
+    rows = []
+    for knob, values in knobs.items():
+        group = [dict(runs[tuple(dict(base, **{knob: v}).items())], knob=knob, value=v) for v in values]
+        rows += compare(group, values.index(MOST_ACCURATE[knob](values)))
+    rows += compare([dict(runs[tuple(base.items())], knob="repeat", value="base"),
+                     dict(repeat, knob="repeat", value=f"base, v + {PERTURBATION:g} m/s noise")], 0)
+
+    text = report(rows, cfg, base, dt, time.perf_counter() - wall0)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / "gas.csv", rows)
+    write_csv(out / "gas_series.csv", series)
+    (out / "gas.md").write_text(text)
+    print(text)
+    print(f"results in {out}")
+    return 0
+
+
+COLUMNS = {
+    "knob": "knob",
+    "value": "value",
+    "reference": "ref",
+    "cells": "cells",
+    "cell_diameters": "cell/d",
+    "gas_substeps": "substeps",
+    "gas_tolerance": "tolerance",
+    "iterations_per_step": "SIMPLE it/step",
+    "mean_pa": "mean dP (Pa)",
+    "mean_over_weight": "mean/weight",
+    "d_mean_pa": "d mean (Pa)",
+    "d_mean_err_pa": "+/- (Pa)",
+    "std_pa": "std dP (Pa)",
+    "d_std_pa": "d std (Pa)",
+    "d_std_err_pa": "+/- (Pa) ",
+    "tau_s": "tau (s)",
+    "batch_over_tau": "batch/tau",
+    "cpu_per_sim_s": "CPU s / sim s",
+    "cpu_vs_ref": "cost vs ref",
+    "wall_per_sim_s": "wall s / sim s",
+    "not_converged": "not conv.",
+    "floor_hits": "floor hits",
+    "status": "status",
+}
+
+
+def report(rows: list[dict], cfg: dict, base: dict, dt: float, total: float) -> str:
+    """The markdown report: the table and what its columns measure."""
+    radius, density = 5.0e-4, 2600.0
+    umf = u_mf_wen_yu(radius, density, 1.23, 1.8e-5)
+    ok = [r for r in rows if r["status"] == "ok"]
+    return "\n".join(
+        [
+            "# Gas accuracy against cost",
+            "",
+            f"Bed: {cfg['particles']} glass spheres (d = 1 mm, E = 66 GPa x {STIFFNESS_SCALE:g}, e = 0.9) "
+            f"in a {1e3 * cfg['width']:g} x {1e3 * cfg['height']:g} x 1 mm box (planar), poured and "
+            f"settled once for {cfg['settle_time']:g} s; U = {cfg['velocity']:g} m/s = "
+            f"{cfg['velocity'] / umf:.2f} u_mf (Wen-Yu {umf:.3g} m/s); DEM dt {dt:.3g} s. Each variant: "
+            f"{cfg['startup']:g} s of gas left out, then Delta P every {cfg['sample_interval']:g} s for "
+            f"{cfg['window']:g} s; errors from {cfg['batches']} batch means. Base: "
+            + ", ".join(f"{k} {v:g}" for k, v in base.items())
+            + "; each knob's reference (ref) is its most accurate value.",
+            "",
+            markdown(rows, COLUMNS),
+            "",
+            "- d mean, d std: this row minus its group's reference; +/-: one standard error of the "
+            "difference, sqrt(se^2 + se_ref^2), each se from batch means. |d| below about 2 of them is "
+            "not a measured change. tau: integrated autocorrelation time of Delta P; the errors hold when "
+            "a batch spans many of them (batch/tau). The repeat group is the same setting from a "
+            "perturbed start: its difference is chaos alone, a check of the errors.",
+            "- mean/weight: mean Delta P over the bed's buoyant weight per area plus the gas head rho_g g H "
+            f"({fmt(ok[0]['weight_pa']) if ok else '-'} Pa); 1 when fluidised.",
+            "- cell/d: cell width in particle diameters (below 3 the gas core warns); SIMPLE it/step: mean "
+            "iterations per gas step; not conv.: gas steps stopped at gas_max_iterations; floor hits: "
+            "cells clipped at the void-fraction floor, summed over gas steps.",
+            "- CPU s / sim s: process CPU time of the stepping per simulated second with the gas on "
+            "(single-threaded kernels, so it is the cost free of other load); wall s / sim s on this "
+            "machine, shared cores inflate it; cost vs ref: CPU ratio to the group's reference.",
+            "",
+            f"Total wall time of the benchmark: {total:.0f} s.",
+            "",
+        ]
+    )
