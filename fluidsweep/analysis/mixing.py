@@ -52,7 +52,8 @@ def _decay(t, i_inf, i_0, rate):
 
 
 def fit_mixing_rate(t, intensity) -> dict:
-    """Fit I(t) = I_inf + (I_0 - I_inf) exp(-k (t - t[0])) by bounded least squares (k >= 0).
+    """Fit I(t) = I_inf + (I_0 - I_inf) exp(-k (t - t[0])) by bounded least squares (k >= 0, and
+    I_inf, I_0 >= 0: an intensity is a standard deviation).
 
     t[0] is the gas start. The standard errors come from curve_fit's covariance scaled by the
     residual variance (absolute_sigma=False): the noise level of I(t) is not known beforehand and
@@ -106,10 +107,12 @@ def fit_mixing_rate(t, intensity) -> dict:
     try:
         with warnings.catch_warnings():  # an unidentifiable fit gives inf covariance: judged below
             warnings.simplefilter("ignore", OptimizeWarning)
-            (i_inf, i_0, rate), cov = curve_fit(_decay, t, y, p0=best[1],
-                                                bounds=([-np.inf, -np.inf, 0.0], np.inf), method="trf")
+            (i_inf, i_0, rate), cov = curve_fit(_decay, t, y, p0=best[1], bounds=([0.0, 0.0, 0.0], np.inf),
+                                                method="trf", max_nfev=20000)
     except (RuntimeError, ValueError):
-        return out | {"status": "unresolved", "reason": "the least-squares fit did not converge"}
+        return out | {"status": "unresolved",
+                      "reason": "the least-squares fit did not converge: a decay too slow for the run to "
+                                "separate I_inf from k"}
     err = np.sqrt(np.abs(np.diag(cov)))
     # stderr of the amplitude A = I_0 - I_inf: var(I_0) + var(I_inf) - 2 cov(I_0, I_inf)
     amp_err = math.sqrt(abs(cov[0, 0] + cov[1, 1] - 2.0 * cov[0, 1]))
