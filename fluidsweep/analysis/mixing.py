@@ -107,7 +107,8 @@ def fit_mixing_rate(t, intensity) -> dict:
     try:
         with warnings.catch_warnings():  # an unidentifiable fit gives inf covariance: judged below
             warnings.simplefilter("ignore", OptimizeWarning)
-            (i_inf, i_0, rate), cov = curve_fit(_decay, t, y, p0=best[1], bounds=([0.0, 0.0, 0.0], np.inf),
+            start = (max(best[1][0], 0.0), max(best[1][1], 0.0), best[1][2])  # inside the bounds
+            (i_inf, i_0, rate), cov = curve_fit(_decay, t, y, p0=start, bounds=([0.0, 0.0, 0.0], np.inf),
                                                 method="trf", max_nfev=20000)
     except (RuntimeError, ValueError):
         return out | {"status": "unresolved",
