@@ -61,10 +61,10 @@ def fit_mixing_rate(t, intensity) -> dict:
 
     Returns mixing_rate_per_s, mixing_rate_stderr, intensity_initial (I_0), intensity_final (I_inf),
     n_points, status and reason. status is "ok"; or "no_mixing", with rate 0 and NaN error (the
-    fitted amplitude I_0 - I_inf is not SIGNIFICANCE standard errors above zero: flat within noise,
-    or rising; or it is under MIN_MIXED_FRACTION of the way from I_0 to a random mixture); or, with
-    NaN rate and error: "not_enough_data" (fewer than MIN_POINTS finite points) or
-    "unresolved" (a decay, but its rate is within SIGNIFICANCE standard errors of zero: slower than
+    series rises, or the fitted curve falls over the run by less than MIN_MIXED_FRACTION of the way
+    from I_0 to a random mixture); or, with NaN rate and error: "not_enough_data" (fewer than
+    MIN_POINTS finite points) or "unresolved" (a decay, but its amplitude or its rate is within
+    SIGNIFICANCE standard errors of zero: slower than
     the run or faster than the output interval; or k times the first output interval is above
     MAX_RATE_TIMES_INTERVAL). Where status is not "ok", intensity_initial and
     intensity_final are the first and last measured values.
@@ -117,16 +117,19 @@ def fit_mixing_rate(t, intensity) -> dict:
     err = np.sqrt(np.abs(np.diag(cov)))
     # stderr of the amplitude A = I_0 - I_inf: var(I_0) + var(I_inf) - 2 cov(I_0, I_inf)
     amp_err = math.sqrt(abs(cov[0, 0] + cov[1, 1] - 2.0 * cov[0, 1]))
-    if not (i_0 - i_inf > SIGNIFICANCE * amp_err):
+    drop = (i_0 - i_inf) * (1.0 - math.exp(-rate * span))  # the fitted fall over the run
+    if drop < MIN_MIXED_FRACTION * (i_0 - RANDOM_INTENSITY):
         return still | {
-            "reason": f"fitted amplitude {i_0 - i_inf:.3g} is not {SIGNIFICANCE:g} standard errors "
-                      f"({amp_err:.3g}) above zero: flat within noise or rising",
-        }
-    if i_0 - i_inf < MIN_MIXED_FRACTION * (i_0 - RANDOM_INTENSITY):
-        return still | {
-            "reason": f"the intensity fell by {i_0 - i_inf:.3g}, under {MIN_MIXED_FRACTION:g} of the way "
-                      f"from I_0 = {i_0:.3g} to a random mixture ({RANDOM_INTENSITY:.3g}): "
+            "reason": f"the intensity fell by {drop:.3g} over the run, under {MIN_MIXED_FRACTION:g} of the "
+                      f"way from I_0 = {i_0:.3g} to a random mixture ({RANDOM_INTENSITY:.3g}): "
                       "the bed did not mix",
+        }
+    if not (i_0 - i_inf > SIGNIFICANCE * amp_err):
+        return out | {
+            "status": "unresolved",
+            "reason": f"fitted amplitude {i_0 - i_inf:.3g} is not {SIGNIFICANCE:g} standard errors "
+                      f"({amp_err:.3g}) above zero: the decay is too slow for the run to separate I_inf "
+                      "from k",
         }
     if not (rate > SIGNIFICANCE * err[2]):
         return out | {
