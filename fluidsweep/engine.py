@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from fluidsweep.analysis.bed import packing_fraction
-from fluidsweep.analysis.mixing import fit_mixing_rate, segregation_intensity
+from fluidsweep.analysis.mixing import fit_mixing_rate, mixing_progress, segregation_intensity
 from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
@@ -392,6 +392,7 @@ def _mixing_summary(rows: list, settle_steps: int) -> dict:
         "segregation_intensity_final": fit["intensity_final"],
         "mixing_fit_status": fit["status"],
         "mixing_fit_reason": fit["reason"],
+        "mixing_progress": mixing_progress([r.get("segregation_intensity", math.nan) for r in main]),
     }
 
 

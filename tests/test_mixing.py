@@ -208,3 +208,13 @@ def test_run_records_the_intensity_and_the_fit(tmp_path):
                 "segregation_intensity_final", "mixing_fit_status", "mixing_fit_reason"):
         assert key in on_disk, key
     assert on_disk["mixing_rate_per_s"] is None  # NaN is written as null
+
+
+def test_mixing_progress_is_the_fraction_of_the_way_to_random():
+    from fluidsweep.analysis.mixing import RANDOM_INTENSITY, mixing_progress
+
+    # from 0.45 to half-way to a random mixture (0.1118): progress 0.5 exactly; NaNs (settling) skipped
+    half = 0.5 * (0.45 + RANDOM_INTENSITY)
+    assert mixing_progress([math.nan, 0.45, 0.4, half]) == pytest.approx(0.5, rel=1e-12)
+    assert mixing_progress([0.45, 0.46]) < 0  # segregating further
+    assert mixing_progress([0.45]) is None and mixing_progress([0.1, 0.1]) is None

@@ -47,6 +47,17 @@ def segregation_intensity(x, color, k: int = NEIGHBOURS) -> float:
     return float(local.std())
 
 
+def mixing_progress(intensity) -> float | None:
+    """(I_first - I_last) / (I_first - I_random): the fraction of the way to a random mixture that the
+    bed went during the series (0 unmixed, 1 random), straight from the data; None without two
+    finite values. Defined for runs too short to fit a rate."""
+    y = np.asarray(intensity, dtype=float)
+    y = y[np.isfinite(y)]
+    if y.size < 2 or y[0] <= RANDOM_INTENSITY:
+        return None
+    return float((y[0] - y[-1]) / (y[0] - RANDOM_INTENSITY))
+
+
 def _decay(t, i_inf, i_0, rate):
     return i_inf + (i_0 - i_inf) * np.exp(-rate * t)
 

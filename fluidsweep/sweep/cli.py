@@ -70,6 +70,13 @@ def add_regime_map_parser(subparsers) -> None:
         default=0.5,
         help="cohesive when mixing rate / dry is below this (default 0.5)",
     )
+    p.add_argument(
+        "--metric",
+        choices=["mixing_rate_per_s", "mixing_progress"],
+        default="mixing_rate_per_s",
+        help="what is compared with dry: the fitted mixing rate (default), or the mixing progress "
+        "(I_0 - I_end) / (I_0 - I_random), defined even for runs too short to fit a rate",
+    )
     p.set_defaults(func=_cmd_regime_map)
 
 
@@ -156,7 +163,8 @@ def _cmd_regime_map(args) -> int:
         raise StudyError(f"--threshold {args.threshold}: must lie in (0, 1)")
     try:
         drawn = regime_map(
-            pd.read_parquet(path), args.out, args.umf_dry, transitions_beside(path), args.threshold
+            pd.read_parquet(path), args.out, args.umf_dry, transitions_beside(path), args.threshold,
+            args.metric,
         )
     except (ValueError, KeyError) as exc:
         raise StudyError(f"{path}: {exc}") from None

@@ -23,6 +23,9 @@ MARKERS = {
 }
 
 
+METRIC_LABELS = {"mixing_rate_per_s": "mixing rate", "mixing_progress": "mixing progress"}
+
+
 def dry_umf(results: pd.DataFrame, umf: float | None = None) -> tuple[float, str]:
     """The u_mf,dry of the x axis and where it came from: given, else Wen & Yu for the bed's particles."""
     if umf is not None:
@@ -41,6 +44,7 @@ def regime_map(
     umf: float | None = None,
     transitions: list[dict] | None = None,
     threshold: float = DRY_THRESHOLD,
+    metric: str = "mixing_rate_per_s",
 ) -> dict:
     """Draw the map into `out` (any matplotlib format, by its suffix); return the plotted data.
 
@@ -50,12 +54,12 @@ def regime_map(
     from matplotlib.figure import Figure
 
     u_dry, source = dry_umf(results, umf)
-    frame = results.assign(rel=mixing_relative_to_dry(results))
+    frame = results.assign(rel=mixing_relative_to_dry(results, metric))
     wet = frame[(frame["status"] == "ok") & (frame["Ca_g"] > 0) & np.isfinite(frame["velocity"])]
     if wet.empty:
         raise ValueError("no ok wet case with a gas velocity: nothing to map (Ca_g needs gamma > 0 and U)")
     if transitions is None:
-        found = measured_transition(results, threshold)
+        found = measured_transition(results, threshold, metric)
     else:
         found = pd.DataFrame(transitions, columns=["velocity", "Ca_g_lo", "Ca_g_hi", "Ca_g_transition"])
     found = found.dropna(subset=["velocity", "Ca_g_transition"]).astype(float).sort_values("velocity")
@@ -106,9 +110,10 @@ def regime_map(
     ax.set_yscale("log")
     ax.set_xlabel(f"U / u_mf,dry  (u_mf,dry = {u_dry:.3g} m/s, {source})")
     ax.set_ylabel("granular capillary number Ca_g (eq 4-8)")
-    ax.set_title(f"Ca_g regime map: cohesive below the mixing-rate ratio {threshold:g}")
+    label = METRIC_LABELS.get(metric, metric)
+    ax.set_title(f"Ca_g regime map: cohesive below the {label} ratio {threshold:g}")
     if scatter is not None:
-        fig.colorbar(scatter, ax=ax, label="mixing rate / dry mixing rate at the same U")
+        fig.colorbar(scatter, ax=ax, label=f"{label} / dry at the same U")
     ax.legend(fontsize="small", loc="best")
     fig.savefig(out, dpi=150)
     return {"u_mf_dry": u_dry, "u_mf_dry_source": source, "points": plotted}

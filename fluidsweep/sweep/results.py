@@ -30,6 +30,7 @@ METRICS = (
     "mixing_rate_stderr",
     "segregation_intensity_initial",
     "segregation_intensity_final",
+    "mixing_progress",
     "bed_void_fraction",
     "bridges_formed",
     "bridges_ruptured",
