@@ -22,6 +22,7 @@ BENCHES = {
     "dem": ("dem", "particle-steps per second of dry Hertz-Mindlin beds, beside LIGGGHTS"),
     "accuracy": ("accuracy", "error against wall time for dt_safety and stiffness_scale"),
     "effects": ("effects", "cost of a DEM step dry, with the bridge code off, and wet"),
+    "gas": ("gas", "pressure-drop change and cost of the gas grid, substeps and SIMPLE tolerance"),
     "cohesion": ("cohesion", "a released column dry and wet against the granular Bond number (Fig 4.1)"),
     "wet-collision": ("wet_collision", "critical speed of a bridged head-on pair beside the energy balance"),
 }
