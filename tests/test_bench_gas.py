@@ -79,3 +79,22 @@ def test_batch_errors_match_theory(phi):
     var_std = (1 + phi * phi) / ((1 - phi * phi) * 2 * n)
     assert np.mean(se[:, 0] ** 2) == pytest.approx(var_mean, rel=0.12)
     assert np.mean(se[:, 1] ** 2) == pytest.approx(var_std, rel=0.12)
+
+
+def test_paired_errors():
+    """Errors of differences from the batch-wise differences. Two independent AR(1) series (phi = 0.5):
+    the variances add, 2 (1 + phi) / ((1 - phi) n) for the mean and 2 (1 + phi^2) / ((1 - phi^2) 2 n)
+    for the std. x + e against x, e white of sd 0.1: only e is left, var(mean) = 0.01 / n, and the
+    std changes by mean(x e) / sigma_x to first order, var 0.01 / n. Against itself: exactly 0.
+    Tolerance 12 % as in test_batch_errors_match_theory (300 replicates, B = 8)."""
+    n, reps, batches, phi = 8000, 300, 8, 0.5
+    rng = np.random.default_rng(11)
+    x, y = _ar1(rng, phi, n, reps), _ar1(rng, phi, n, reps)
+    noisy = x + 0.1 * rng.standard_normal((reps, n))
+    independent = np.array([gas.batch_errors(a, batches, b) for a, b in zip(x, y, strict=True)])
+    assert np.mean(independent[:, 0] ** 2) == pytest.approx(2 * (1 + phi) / ((1 - phi) * n), rel=0.12)
+    assert np.mean(independent[:, 1] ** 2) == pytest.approx((1 + phi**2) / ((1 - phi**2) * n), rel=0.12)
+    close = np.array([gas.batch_errors(a, batches, b) for a, b in zip(noisy, x, strict=True)])
+    assert np.mean(close[:, 0] ** 2) == pytest.approx(0.01 / n, rel=0.12)
+    assert np.mean(close[:, 1] ** 2) == pytest.approx(0.01 / n, rel=0.12)
+    assert gas.batch_errors(x[0], batches, x[0]) == (0.0, 0.0)

@@ -16,14 +16,19 @@ Measured per variant, after `startup` s of gas (left out): the bed pressure drop
 7) sampled every `sample_interval` s (right after a gas step) over `window` s; its mean and standard
 deviation; the CPU and wall time of `Simulation.advance` per simulated second (gas on).
 
-Noise. Delta P of a bubbling bed fluctuates with a correlation time of bubbles, so its mean and std
-over a finite window are uncertain. Their standard errors come from batch means: the window is cut
-into `batches` equal batches, se(mean) = sd(batch means) / sqrt(B), and for the std the batch
-variances about the window mean give se(var) the same way and se(std) = se(var) / (2 std) (delta
-method). A difference from the reference carries sqrt(se^2 + se_ref^2) (the runs decorrelate: the
-bed is chaotic). The "repeat" group reruns BASE from the settled bed with the velocities perturbed
-by `perturbation` m/s: its difference from BASE is chaos alone and shows whether the stated errors
-are honest.
+Noise. Delta P of a bubbling bed fluctuates with the bubbles' correlation time, so its mean and std
+over a finite window are uncertain. Their standard errors come from batch means (`batch_errors`):
+the window is cut into `batches` equal batches, se(mean) = sd(batch means) / sqrt(B), and se(std)
+from the batch variances by the delta method. A difference from the reference gets its error from
+the batch-wise differences of the two series (paired; the samples fall at the same times in every
+variant): variants that start from one bed stay correlated for a while, and the paired error is
+right either way, where sqrt(se^2 + se_ref^2) would overstate it. The "repeat" group reruns BASE with
+the settled bed's velocities perturbed by PERTURBATION m/s: a change that should change nothing, so
+its difference should lie within about two of its errors. tau (the integrated autocorrelation time)
+says how many correlation times a batch spans.
+
+Outputs in --out: gas.md (the table and what its columns mean), gas.csv (the table),
+gas_series.csv (every run's Delta P samples).
 """
 
 from __future__ import annotations
@@ -102,22 +107,33 @@ def settle(cfg: dict):
     return sim.state, sim.dt
 
 
-def batch_errors(x: np.ndarray, batches: int) -> tuple[float, float]:
-    """Batch-means standard errors of the mean and of the standard deviation of a correlated series.
-
-    x is cut into `batches` equal consecutive batches (the oldest remainder dropped). se(mean) =
-    sd(batch means) / sqrt(B); with v_b the mean squared deviation of batch b from the overall mean,
-    se(var) = sd(v_b) / sqrt(B) and se(std) = se(var) / (2 std).
-    """
+def batch_values(x: np.ndarray, batches: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-batch means and linearised standard deviations of a series cut into `batches` equal
+    consecutive batches (the oldest remainder dropped): with v_b the mean squared deviation of batch b
+    from the overall mean and s = sqrt(mean v_b), the std's first-order term v_b / (2 s)."""
     m = x.size // batches
     if m < 2:
         raise ValueError(f"{x.size} samples cannot form {batches} batches of 2 or more")
     y = x[x.size - m * batches :].reshape(batches, m)
-    mean = y.mean()
-    v = ((y - mean) ** 2).mean(axis=1)
-    se_mean = y.mean(axis=1).std(ddof=1) / math.sqrt(batches)
-    se_var = v.std(ddof=1) / math.sqrt(batches)
-    return float(se_mean), float(se_var / (2.0 * math.sqrt(v.mean())))
+    v = ((y - y.mean()) ** 2).mean(axis=1)
+    return y.mean(axis=1), (v / (2.0 * math.sqrt(v.mean())) if v.mean() > 0 else 0.0 * v)
+
+
+def _se(values: np.ndarray) -> float:
+    return float(values.std(ddof=1) / math.sqrt(values.size))
+
+
+def batch_errors(x: np.ndarray, batches: int, ref: np.ndarray | None = None) -> tuple[float, float]:
+    """Batch-means standard errors of the mean and of the standard deviation of a correlated series:
+    se(mean) = sd(batch means) / sqrt(B) and se(std) = sd(v_b / (2 s)) / sqrt(B) (delta method, with
+    `batch_values`). With `ref`, a series at the same times, the errors of mean(x) - mean(ref) and
+    std(x) - std(ref) from the batch-wise differences (paired: right whether or not the two runs are
+    correlated, and exactly 0 when they are the same run)."""
+    mean, lin = batch_values(x, batches)
+    if ref is not None:
+        mean_ref, lin_ref = batch_values(ref, batches)
+        mean, lin = mean - mean_ref, lin - lin_ref
+    return _se(mean), _se(lin)
 
 
 def correlation_time(x: np.ndarray, interval: float) -> float:
@@ -145,8 +161,8 @@ def bed_weight(sim: Simulation) -> float:
 
 
 def measure(cfg: dict, setting: dict, settled, dt: float, substep_lcm: int, perturb: float = 0.0):
-    """One variant from the settled state: (its row: Delta P statistics with their batch-means errors,
-    cost; its Delta P series as rows of the series table)."""
+    """One variant from the settled state: its row (Delta P statistics with their batch-means errors,
+    cost) and its Delta P series (None if the run failed)."""
     sim = Simulation(bed_scene(cfg, setting), copy.deepcopy(settled))
     if not math.isclose(sim.dt, dt, rel_tol=1e-12):
         raise RuntimeError(f"variant {setting} has dt {sim.dt:.6g} s, the settled bed {dt:.6g} s")
@@ -167,15 +183,12 @@ def measure(cfg: dict, setting: dict, settled, dt: float, substep_lcm: int, pert
             sim.advance(every)
             dp[k] = sim.gas.pressure_drop()
     except RunFailed as exc:
-        return dict(row, status=f"failed: {exc}"), []
+        return dict(row, status=f"failed: {exc}"), None
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     simulated = (skip + samples) * every * dt
     se_mean, se_std = batch_errors(dp, cfg["batches"])
     gas = sim.gas
     tau = correlation_time(dp, every * dt)
-    t = (skip + 1 + np.arange(samples)) * every * dt  # since the gas start
-    series = [dict(setting, perturbed=bool(perturb), t_gas_s=a, pressure_drop_pa=b)
-              for a, b in zip(t, dp, strict=True)]
     return dict(
         row,
         status="ok",
@@ -186,26 +199,28 @@ def measure(cfg: dict, setting: dict, settled, dt: float, substep_lcm: int, pert
         se_std_pa=se_std,
         mean_over_weight=float(dp.mean()) / row["weight_pa"],
         tau_s=tau,
-        batch_over_tau=cfg["window"] / cfg["batches"] / tau if tau > 0 else math.inf,
+        batch_over_tau=samples * every * dt / cfg["batches"] / tau if tau > 0 else math.inf,
         iterations_per_step=gas.state.iterations / gas.state.steps,
         not_converged=gas.not_converged,
         floor_hits=gas.floor_hits,
         cpu_per_sim_s=cpu / simulated,
+        t_first_s=(skip + 1) * every * dt,
+        sample_interval_s=every * dt,
         wall_per_sim_s=wall / simulated,
-    ), series
+    ), dp
 
 
-def compare(rows: list[dict], ref: int) -> list[dict]:
-    """The rows with their differences from rows[ref] and the differences' combined sampling errors
-    (0 for the reference itself, which is the same run)."""
+def compare(rows: list[dict], series: list, ref: int, batches: int) -> list[dict]:
+    """The rows with their differences from rows[ref] and the differences' paired batch-means errors
+    (`batch_errors` with ref; 0 for the reference itself)."""
     base, out = rows[ref], []
     for i, r in enumerate(rows):
         r = dict(r, reference=i == ref)
         if r["status"] == "ok" and base["status"] == "ok":
-            for key in ("mean", "std"):
+            err = batch_errors(series[i], batches, series[ref])
+            for key, e in zip(("mean", "std"), err, strict=True):
                 r[f"d_{key}_pa"] = r[f"{key}_pa"] - base[f"{key}_pa"]
-                se = math.hypot(r[f"se_{key}_pa"], base[f"se_{key}_pa"])
-                r[f"d_{key}_err_pa"] = 0.0 if i == ref else se
+                r[f"d_{key}_err_pa"] = e
             r["cpu_vs_ref"] = r["cpu_per_sim_s"] / base["cpu_per_sim_s"]
         out.append(r)
     return out
@@ -223,6 +238,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batches", type=int, help=f"batch means per error (default {FULL['batches']})")
 
 
+def tabulate(runs: dict, series: dict, repeat: dict, repeat_series, base: dict, knobs: dict,
+             batches: int) -> list[dict]:
+    """The table: each knob's rows against its most accurate value, then the repeat against BASE."""
+    rows = []
+    for knob, values in knobs.items():
+        keys = [tuple(dict(base, **{knob: v}).items()) for v in values]
+        group = [dict(runs[k], knob=knob, value=v) for k, v in zip(keys, values, strict=True)]
+        rows += compare(group, [series[k] for k in keys], values.index(MOST_ACCURATE[knob](values)), batches)
+    key = tuple(base.items())
+    pair = [dict(runs[key], knob="repeat", value="base"),
+            dict(repeat, knob="repeat", value=f"base, v + {PERTURBATION:g} m/s noise")]
+    return rows + compare(pair, [series[key], repeat_series], 0, batches)
+
+
+def series_rows(runs: dict, series: dict, repeat: dict, repeat_series) -> list[dict]:
+    """Every run's Delta P samples, long format (time since the gas start)."""
+    out = []
+    for run, dp, perturbed in [(runs[k], series[k], False) for k in runs] + [(repeat, repeat_series, True)]:
+        if dp is None:
+            continue
+        t = run["t_first_s"] + run["sample_interval_s"] * np.arange(dp.size)
+        setting = {k: run[k] for k in BASE}
+        out += [dict(setting, perturbed=perturbed, t_gas_s=a, pressure_drop_pa=b)
+                for a, b in zip(t, dp, strict=True)]
+    return out
+
+
 def main(args: argparse.Namespace) -> int:
     wall0 = time.perf_counter()
     cfg = dict(QUICK if args.quick else FULL)
@@ -237,27 +279,19 @@ def main(args: argparse.Namespace) -> int:
             settings.setdefault(tuple(s.items()), s)
     lcm = math.lcm(*{s["gas_substeps"] for s in settings.values()})
     settled, dt = settle(cfg)
-    runs, series = {}, []
+    runs, series = {}, {}
     for key, s in settings.items():
-        runs[key], one = measure(cfg, s, settled, dt, lcm)
-        series += one
+        runs[key], series[key] = measure(cfg, s, settled, dt, lcm)
         print(f"gas: {s}: {runs[key]['status']}", flush=True)
-    repeat, one = measure(cfg, base, settled, dt, lcm, PERTURBATION)
-    series += one
+    repeat, repeat_series = measure(cfg, base, settled, dt, lcm, PERTURBATION)
     print(f"gas: {base}, perturbed start: {repeat['status']}", flush=True)
-
-    rows = []
-    for knob, values in knobs.items():
-        group = [dict(runs[tuple(dict(base, **{knob: v}).items())], knob=knob, value=v) for v in values]
-        rows += compare(group, values.index(MOST_ACCURATE[knob](values)))
-    rows += compare([dict(runs[tuple(base.items())], knob="repeat", value="base"),
-                     dict(repeat, knob="repeat", value=f"base, v + {PERTURBATION:g} m/s noise")], 0)
+    rows = tabulate(runs, series, repeat, repeat_series, base, knobs, cfg["batches"])
 
     text = report(rows, cfg, base, dt, time.perf_counter() - wall0)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "gas.csv", rows)
-    write_csv(out / "gas_series.csv", series)
+    write_csv(out / "gas_series.csv", series_rows(runs, series, repeat, repeat_series))
     (out / "gas.md").write_text(text)
     print(text)
     print(f"results in {out}")
@@ -312,10 +346,11 @@ def report(rows: list[dict], cfg: dict, base: dict, dt: float, total: float) -> 
             markdown(rows, COLUMNS),
             "",
             "- d mean, d std: this row minus its group's reference; +/-: one standard error of the "
-            "difference, sqrt(se^2 + se_ref^2), each se from batch means. |d| below about 2 of them is "
-            "not a measured change. tau: integrated autocorrelation time of Delta P; the errors hold when "
-            "a batch spans many of them (batch/tau). The repeat group is the same setting from a "
-            "perturbed start: its difference is chaos alone, a check of the errors.",
+            "difference, from the batch means of the two series' differences (paired: the runs share "
+            "their start and stay correlated for a while). |d| below about 2 of them is not a measured "
+            "change. tau: integrated autocorrelation time of Delta P; batch/tau: correlation times a "
+            "batch spans (the errors need several). The repeat group is the same setting from a start "
+            f"perturbed by {PERTURBATION:g} m/s, a change that should change nothing: a check of the errors.",
             "- mean/weight: mean Delta P over the bed's buoyant weight per area plus the gas head rho_g g H "
             f"({fmt(ok[0]['weight_pa']) if ok else '-'} Pa); 1 when fluidised.",
             "- cell/d: cell width in particle diameters (below 3 the gas core warns); SIMPLE it/step: mean "
