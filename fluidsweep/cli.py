@@ -33,6 +33,20 @@ def _overrides(pairs: list[str]) -> dict:
 
 
 def _cmd_run(args) -> int:
+    """One run; under mpiexec every rank runs this, and only rank 0 prints."""
+    from fluidsweep.parallel.comm import fail_all, world
+
+    comm = world()
+    try:
+        return _run_on(args, comm)
+    except (SceneError, KeyboardInterrupt):
+        raise  # every rank reads the same scene, so all of them stop here together
+    except Exception as exc:  # possibly on this rank alone: stop the others too
+        fail_all(comm, exc)
+        raise
+
+
+def _run_on(args, comm) -> int:
     from fluidsweep.engine import RunFailed, run
 
     if args.resume:
@@ -48,12 +62,19 @@ def _cmd_run(args) -> int:
         out = Path(args.out) if args.out else Path("runs") / scene.name
     try:
         result = run(
-            None if args.resume else scene, out, resume=bool(args.resume), quiet=args.quiet
+            None if args.resume else scene, out, resume=bool(args.resume), quiet=args.quiet,
+            comm=comm, until=args.until,
         )
-    except RunFailed as exc:
-        print(f"error: run failed: {exc}\n  (details in {out / 'summary.json'})", file=sys.stderr)
+    except RunFailed as exc:  # raised on every rank together
+        if comm.root:
+            print(f"error: run failed: {exc}\n  (details in {out / 'summary.json'})", file=sys.stderr)
         return 1
     s = result.summary
+    if not comm.root:
+        return 0
+    if s["status"] == "stopped":
+        print(f"stopped at t = {s['simulated_time_s']:.4g} s; continue with: fluidsweep run --resume {out}")
+        return 0
     if not args.quiet:
         rate = s.get("particle_steps_per_s")
         print(
@@ -119,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--until", type=float, metavar="TIME",
+                   help="stop at the first output at or after TIME simulated seconds, keeping the "
+                        "checkpoint (status \"stopped\"); go on later with --resume")
     p.set_defaults(func=_cmd_run)
 
     from fluidsweep import numbers

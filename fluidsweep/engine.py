@@ -29,7 +29,7 @@ from fluidsweep.analysis.mixing import fit_mixing_rate, mixing_progress, segrega
 from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
-from fluidsweep.dem.neighbors import SEARCHES, search_by_code
+from fluidsweep.dem.neighbors import SEARCHES, build_pairs
 from fluidsweep.dem.state import DemState
 from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint, write_checkpoint
 from fluidsweep.io.files import write_json, write_parquet, write_text
@@ -109,15 +109,33 @@ def is_planar(scene: Scene, state: DemState) -> bool:
 
 
 class Simulation:
-    """One simulation: the state and the compiled step assembled for the scene's effects."""
+    """One simulation: the state and the compiled step assembled for the scene's effects.
+
+    On one rank. `parallel.ParallelSimulation` runs the same steps on slabs over MPI ranks; both
+    hold the whole state in `state` on the root rank after `sync()`.
+    """
+
+    root = True  # this rank writes the outputs
+    ranks = 1
 
     def __init__(self, scene: Scene, state: DemState | None = None, gas_state=None):
+        self._configure(scene, state if state is not None else initial_state(scene), gas_state)
+        s = self.state
+        if s.step == 0:
+            self._prime()
+        else:  # resumed: the wall list is a function of the positions at the last build
+            self.wall_list = forces.wall_candidates(s.x_build, s.radius, self.walls, self.lo,
+                                                    self.hi, self.skin)
+        self.advance(0)  # compiles the step here, so that no timing of steps includes the JIT
+
+    def _configure(self, scene: Scene, state: DemState, gas_state) -> None:
+        """Everything but the lists: parameters of the scene's effects, the time step, the gas."""
         self.scene = scene
         d, p, n = scene["domain"], scene["particles"], scene["numerics"]
         self.material = Material.from_scene(scene)
         self.liquid = Liquid.from_scene(scene)
         self.dt, self.dt_info = choose_time_step(scene, self.material, self.liquid)
-        self.state = state if state is not None else initial_state(scene)
+        self.state = state
         self.lo = np.zeros(3)
         self.hi = np.array([d["width"], d["height"], d["thickness"]])
         self.gravity = np.array([0.0, -d["gravity"], 0.0])
@@ -141,20 +159,14 @@ class Simulation:
         self.gp = self.gas.params if self.gas else np.zeros(0)
         if gas_state is not None:  # resumed after the gas had started
             self.gas.restore(gas_state)
-        s = self.state
-        self.inv_mass = 1.0 / s.mass
-        self.inv_inertia = 1.0 / s.inertia
-        if s.step == 0:
-            self._prime()
-        else:  # resumed: the wall list is a function of the positions at the last build
-            self.wall_list = forces.wall_candidates(s.x_build, s.radius, self.walls, self.lo,
-                                                    self.hi, self.skin)
-        self.advance(0)  # compiles the step here, so that no timing of steps includes the JIT
+        self.inv_mass = 1.0 / self.state.mass
+        self.inv_inertia = 1.0 / self.state.inertia
 
     def _prime(self) -> None:
         """Build the lists and the forces at the initial state."""
         s = self.state
-        s.pairs = search_by_code(self.search_code, s.x, s.radius, s.ids, self.reach, self.lo, self.hi)
+        s.pairs = build_pairs(self.search_code, s.x, s.radius, s.ids, self.n_ids, self.reach, self.lo,
+                              self.hi, s.n)
         s.hist = np.zeros((len(s.pairs), self.hist_width))
         s.x_build[:] = s.x
         self.wall_list = forces.wall_candidates(s.x, s.radius, self.walls, self.lo, self.hi,
@@ -162,7 +174,7 @@ class Simulation:
         worst, _, self.contacts, formed, _ = integrate.compute_forces(
             s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, s.wall_hist.reshape(-1, 3), s.pairs,
             s.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp,
-            GasPhase.off_fields(), np.zeros(0), self.dt)
+            GasPhase.off_fields(), np.zeros(0), self.dt, s.n)
         self.bridges_formed += formed
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -173,7 +185,7 @@ class Simulation:
         target = s.step + nsteps
         while True:
             if gas is not None and not gas.active and s.step >= self.gas_start_step:
-                gas.start(s.x, s.v, s.radius)
+                gas.start(*self._gas_particles())
             if s.step >= target:
                 return
             n = target - s.step
@@ -184,7 +196,24 @@ class Simulation:
                     n = min(n, self.gas_start_step - s.step)
             self._dem_steps(n)
             if gas is not None and gas.active and (s.step - self.gas_start_step) % gas.substeps == 0:
-                gas.step(s.x, s.v, s.radius)
+                gas.step(*self._gas_particles())
+
+    def _gas_particles(self):
+        """Positions, velocities and radii of all particles, in id order, for the gas."""
+        s = self.state
+        return s.x, s.v, s.radius
+
+    def sync(self) -> None:
+        """Make `state` and the counters whole on the root rank (here they always are)."""
+
+    def decomposition(self) -> dict:
+        """How the run is split over MPI ranks (nothing on one rank)."""
+        return {}
+
+    def colour_by_side(self) -> None:
+        """End of settling: colour the bed by side for the mixing measurement (thesis 4.2)."""
+        s = self.state
+        s.color[:] = (s.x[:, 0] >= 0.5 * self.hi[0]).astype(np.int8)
 
     def _dem_steps(self, nsteps: int) -> None:
         s = self.state
@@ -210,11 +239,11 @@ class Simulation:
             self.contacts = contacts
         self.max_overlap = max(self.max_overlap, worst)
         if status != integrate.OK:
-            raise RunFailed(self._failure(status, bad, worst))
+            raise RunFailed(self._failure(status, int(s.ids[bad]) if bad >= 0 else -1,
+                                          s.x[bad].tolist() if bad >= 0 else None, worst))
 
-    def _failure(self, status: int, bad: int, worst: float) -> str:
+    def _failure(self, status: int, pid: int, position, worst: float) -> str:
         s = self.state
-        pid = int(s.ids[bad]) if bad >= 0 else -1
         where = f"at step {s.step} (t = {s.time:.6g} s), particle {pid}"
         bound = self.dt_info["stability_bound"]
         dt_hint = (
@@ -225,7 +254,7 @@ class Simulation:
             return f"non-finite position {where}; {dt_hint}"
         if status == integrate.LEFT_BOX:
             return (
-                f"particle left the box {where}, position {s.x[bad].tolist()}; {dt_hint}, "
+                f"particle left the box {where}, position {position}; {dt_hint}, "
                 "or the particles are too fast for the walls' stiffness"
             )
         return (
@@ -261,16 +290,19 @@ def _versions() -> dict:
 
 
 class _RunDir:
-    """The summary and time-series files of one run directory."""
+    """The summary and time-series files of one run directory (written by the root rank only)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, active: bool = True):
         self.path = path
+        self.active = active
 
     def write_summary(self, summary: dict) -> None:
-        write_json(self.path / "summary.json", summary)
+        if self.active:
+            write_json(self.path / "summary.json", summary)
 
     def write_timeseries(self, rows: list[dict]) -> None:
-        write_parquet(self.path / "timeseries.parquet", pd.DataFrame(rows))
+        if self.active:
+            write_parquet(self.path / "timeseries.parquet", pd.DataFrame(rows))
 
 
 def run(
@@ -280,8 +312,20 @@ def run(
     resume: bool = False,
     quiet: bool = False,
     progress_stream=None,
+    comm=None,
+    until: float | None = None,
 ) -> RunResult:
-    """Run one simulation into `out_dir` (created); with resume=True continue the run there."""
+    """Run one simulation into `out_dir` (created); with resume=True continue the run there.
+
+    Under `mpiexec -n K` (K > 1) every rank calls this: the particles are split into slabs
+    (`fluidsweep.parallel`) and rank 0 writes the same files a serial run writes.
+    `until` (simulated seconds) stops the run at the first output from then on, with status
+    "stopped" and its checkpoint kept; `resume=True` goes on from there (on any number of ranks).
+    """
+    from fluidsweep.parallel.comm import world
+
+    comm = comm if comm is not None else world()
+    quiet = quiet or not comm.root
     out = Path(out_dir)
     if resume:
         if not (out / "checkpoint.h5").is_file():
@@ -297,18 +341,19 @@ def run(
         if not isinstance(scene, Scene):
             scene = Scene.from_toml(scene)
         state, gas_state, rows, carried = None, None, [], {}
-    out.mkdir(parents=True, exist_ok=True)
-    rd = _RunDir(out)
+    if comm.root:
+        out.mkdir(parents=True, exist_ok=True)
+    rd = _RunDir(out, active=comm.root)
     summary = {
         "status": "running",
         "error": None,
         "scene_name": scene.name,
         "scene_hash": scene.hash(),
         "effects": list(scene.effects),
-        "ranks": 1,
+        "ranks": comm.size,
         "versions": _versions(),
     }
-    if not resume:
+    if not resume and comm.root:
         write_text(out / "scene.toml", scene.to_toml())
         for stale in ("checkpoint.h5", "snapshots.h5", "snapshots.xdmf", "timeseries.parquet"):
             (out / stale).unlink(missing_ok=True)
@@ -316,12 +361,18 @@ def run(
     wall0 = time.perf_counter()
     sim = None
     try:
-        sim = Simulation(scene, state, gas_state)
+        if comm.size > 1:
+            from fluidsweep.parallel.simulation import ParallelSimulation
+
+            sim = ParallelSimulation(scene, state, gas_state, comm)
+        else:
+            sim = Simulation(scene, state, gas_state)
         for warning in sim.gas.warnings if sim.gas is not None else ():
             if not quiet:
                 print(f"warning: {warning}", file=sys.stderr)
-        summary.update(_run_loop(sim, rd, rows, carried, quiet, progress_stream))
-        summary["status"] = "ok"
+        result = _run_loop(sim, rd, rows, carried, quiet, progress_stream, until)
+        summary.update(result)
+        summary["status"] = "stopped" if result.pop("stopped", False) else "ok"
     except (RunFailed, KeyboardInterrupt) as exc:
         summary["status"] = "failed"
         summary["error"] = str(exc) or type(exc).__name__
@@ -355,6 +406,7 @@ def _describe(sim: Simulation) -> dict:
         "damping_c": m.damping_c,
         "youngs_modulus_used": m.youngs_modulus,
         **({"rupture_distance_m": sim.liquid.rupture_distance(m.radius)} if sim.liquid else {}),
+        **sim.decomposition(),
         **({"gas_dt": sim.gas.dt, "gas_cells": [sim.gas.grid.nx, sim.gas.grid.ny],
             "warnings": sim.gas.warnings} if sim.gas else {}),
     }
@@ -396,7 +448,8 @@ def _mixing_summary(rows: list, settle_steps: int) -> dict:
     }
 
 
-def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, stream) -> dict:
+def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, stream,
+              until: float | None = None) -> dict:
     wall0 = time.perf_counter()
     scene, s = sim.scene, sim.state
     r = scene["run"]
@@ -404,7 +457,8 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
     total = settle_steps + round(r["duration"] / sim.dt)
     every = max(1, round(r["output_interval"] / sim.dt))
     snaps = None
-    if scene["output"]["snapshots"] and (s.n or sim.gas is not None):
+    sim.sync()
+    if sim.root and scene["output"]["snapshots"] and (s.n or sim.gas is not None):
         snaps = SnapshotWriter(rd.path / "snapshots.h5", s.ids, s.radius, s.color,
                                bridges=sim.liquid is not None,
                                gas_grid=sim.gas.grid if sim.gas is not None else None)
@@ -417,7 +471,11 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
 
     def output(phase):
         nonlocal worst_run
+        sim.sync()
         worst_run = max(worst_run, sim.max_overlap)
+        if not sim.root:
+            sim.max_overlap = 0.0
+            return
         rows.append(_row(sim, phase, sim.max_overlap, s.step >= settle_steps))
         sim.max_overlap = 0.0
         if snaps is not None:
@@ -443,7 +501,7 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
 
     if s.step == 0:
         if settle_steps == 0:
-            _start_main_phase(sim)
+            sim.colour_by_side()
         output("settle" if settle_steps else "run")
     progress = Progress(total * sim.dt, quiet=quiet, stream=stream, label=scene.name)
     while s.step < total:
@@ -459,10 +517,15 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
                 step_time += time.perf_counter() - t0
             progress.update(s.time, f"{sim.contacts} contacts")
         if s.step == settle_steps and settle_steps:
-            _start_main_phase(sim)
+            sim.colour_by_side()
         if s.step % every == 0 or s.step == total or s.step == settle_steps:
             output("settle" if s.step <= settle_steps and settle_steps else "run")
+            if until is not None and s.time >= until - 0.5 * sim.dt and s.step < total:
+                progress.close()
+                return {"stopped": True, "step_time_s": step_time} if sim.root else {"stopped": True}
     progress.close()
+    if not sim.root:
+        return {}
     worst_run = max(worst_run, sim.max_overlap)
     result = {
         "neighbor_rebuilds": rebuilds + sim.rebuilds,
@@ -509,7 +572,4 @@ def _pressure_summary(rows: list, t_from: float) -> dict:
             "pressure_drop_samples": int(dp.size), "pressure_drop_window_start_s": t_from}
 
 
-def _start_main_phase(sim: Simulation) -> None:
-    """End of settling: colour the bed by side for the mixing measurement (thesis 4.2)."""
-    s = sim.state
-    s.color[:] = (s.x[:, 0] >= 0.5 * sim.hi[0]).astype(np.int8)
+

@@ -48,6 +48,10 @@ def _cells(v):
     return None if min(v) >= 2 else "needs at least 2 cells each way"
 
 
+def _at_least_one(v):
+    return None if v >= 1 else "must be >= 1 (the busiest slab's work over the mean)"
+
+
 def _restitution(v):
     return None if 0 < v <= 1 else "must lie in (0, 1]; 1 is elastic, glass beads are about 0.9"
 
@@ -162,11 +166,20 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "output": {
         "snapshots": (bool, True, None, "write snapshots.h5 and its XDMF sidecar"),
     },
+    "parallel": {
+        "slab_axis": (str, "auto", _choice("auto", "x", "y"),
+                      'axis the MPI slabs are cut along; "auto": the one that balances best'),
+        "balance": (str, "work", _choice("work", "even"),
+                    '"work": slab faces placed by particles and contacts; "even": equal widths'),
+        "rebalance_threshold": (NUMBER, 1.2, _at_least_one,
+                                "move the faces when the busiest slab has this much the mean work"),
+    },
 }
 TOP_LEVEL = {"name": (str, "scene", None, "the scene's name")}
 # Tables of the specification that later versions implement: a clear refusal, not a silent ignore.
 # Tables that exist only when the scene has them: no [gas] table, no gas (DESIGN.md).
-OPTIONAL_TABLES = ("gas",)
+# [parallel] changes how a run is split over MPI ranks, never its result.
+OPTIONAL_TABLES = ("gas", "parallel")
 
 
 def _type_name(t) -> str:

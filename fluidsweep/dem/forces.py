@@ -124,10 +124,12 @@ def _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz):
 
 
 @njit(cache=True)
-def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
+def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt, n_own):
     """Add the contact forces of every pair in the list to f and tq (the dry kernel).
 
-    Pairs out of contact have their spring reset.
+    Pairs out of contact have their spring reset. A pair is counted (contacts, worst overlap) only
+    where its first particle is owned (local index < n_own; all are in a serial run), so that a
+    pair that two MPI slabs both compute counts once.
     Returns (largest overlap / smaller diameter, a particle of that contact, contacts).
     """
     worst = 0.0
@@ -162,6 +164,8 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
             nx, ny, nz, alpha, vcx, vcy, vcz, hist, p, r_star, m_star, dt, cp
         )
         _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz)
+        if a >= n_own:
+            continue
         ratio = alpha / (2.0 * min(ra, rb))
         if ratio > worst:
             worst = ratio
@@ -171,7 +175,7 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt):
 
 
 @njit(cache=True)
-def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt):
+def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own):
     """Contact plus liquid-bridge forces of every pair (PHYSICS.md 5); hist[p, 3] = 1 marks a bridge.
 
     A bridge forms when the pair touches (separation h <= 0), never with a wall, and lasts while
@@ -184,6 +188,7 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt):
     bp is `Liquid.bridge_params()`: gamma, mu_l, S_o, h_c / R, A, B, C.
 
     The Verlet list must reach R_a + R_b + h_c + skin so that a bridge cannot leave it unseen.
+    Counting (contacts, bridges, worst overlap) is as in `pair_forces`, over owned first particles.
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured).
     """
     gamma, mu_l, s_o, hc_factor, fa, fb, fc = bp[0], bp[1], bp[2], bp[3], bp[4], bp[5], bp[6]
@@ -212,13 +217,14 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt):
         dist = math.sqrt(d2)
         h = dist - sum_r
         r_bridge = bridge_radius(ra, rb)
+        counted = a < n_own
         if bridged and h > hc_factor * r_bridge:
             hist[p, 3] = 0.0
-            ruptured += 1
+            ruptured += counted
             continue
         if not bridged:
             hist[p, 3] = 1.0
-            formed += 1
+            formed += counted
         inv = 1.0 / dist
         nx = dx * inv
         ny = dy * inv
@@ -231,10 +237,10 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt):
                 nx, ny, nz, -h, vcx, vcy, vcz, hist, p, ra * rb / sum_r, m_star, dt, cp
             )
             ratio = -h / (2.0 * min(ra, rb))
-            if ratio > worst:
+            if counted and ratio > worst:
                 worst = ratio
                 who = a
-            contacts += 1
+            contacts += counted
         vn = vcx * nx + vcy * ny + vcz * nz
         c_t = lubrication_tangential_coefficient(h, r_bridge, mu_l, s_o)
         lx = -c_t * (vcx - vn * nx)

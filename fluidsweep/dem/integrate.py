@@ -10,7 +10,7 @@ from numba import njit
 
 from fluidsweep.coupling.exchange import particle_gas_forces
 from fluidsweep.dem.forces import pair_forces, pair_forces_wet, wall_candidates, wall_forces
-from fluidsweep.dem.neighbors import carry_history, search_by_code
+from fluidsweep.dem.neighbors import build_pairs, carry_history
 
 # Run status codes returned by `advance`.
 OK, NOT_FINITE, OVERLAP, LEFT_BOX = 0, 1, 2, 3
@@ -55,10 +55,11 @@ def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_bui
 
 @njit(cache=True)
 def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp,
-                   gas, gp, dt):
+                   gas, gp, dt, n_own):
     """Gravity plus contact forces, bridge forces when bp (the bridge parameters) is not empty, and
     the gas's drag and pressure-gradient forces when gp (dx, dy, rho_g, mu_g, drag law) is not empty,
-    from the fields `gas` (`GasPhase.fields`).
+    from the fields `gas` (`GasPhase.fields`). Particles from n_own on are ghosts (copies of
+    another rank's): they take part in pairs, but no wall or gas force is computed for them.
 
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured)."""
     for i in range(x.shape[0]):
@@ -68,13 +69,13 @@ def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_li
     formed = ruptured = 0
     if bp.shape[0]:
         worst_p, who_p, n_p, formed, ruptured = pair_forces_wet(
-            x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt)
+            x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own)
     else:
-        worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt)
+        worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt, n_own)
     worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt)
     if gp.shape[0]:
-        particle_gas_forces(x, v, radius, gas[0], gas[1], gas[2], gas[3], gas[4], gp[0], gp[1], gp[2], gp[3],
-                            int(gp[4]), f)
+        particle_gas_forces(x[:n_own], v[:n_own], radius[:n_own], gas[0], gas[1], gas[2], gas[3], gas[4],
+                            gp[0], gp[1], gp[2], gp[3], int(gp[4]), f[:n_own])
     if worst_w > worst_p:
         worst_p, who_p = worst_w, who_w
     return worst_p, who_p, n_p + n_w, formed, ruptured
@@ -132,7 +133,7 @@ def advance(
             return (pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, formed, ruptured,
                     status, bad)
         if moved2 > trigger:
-            new_pairs = search_by_code(code, x, radius, ids, reach, lo, hi)
+            new_pairs = build_pairs(code, x, radius, ids, n_ids, reach, lo, hi, x.shape[0])
             hist = carry_history(pairs, hist, new_pairs, ids, n_ids)
             pairs = new_pairs
             wall_list = wall_candidates(x, radius, walls, lo, hi, skin)
@@ -140,7 +141,7 @@ def advance(
             rebuilds += 1
         worst, who, contacts, new, broken = compute_forces(
             x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp, gas, gp,
-            dt)
+            dt, x.shape[0])
         formed += new
         ruptured += broken
         kick(v, w, f, tq, inv_mass, inv_inertia, half)

@@ -188,42 +188,72 @@ def search_nbs(x, radius, ids, skin, lo, hi):
 
 
 @njit(cache=True)
-def carry_history(old_pairs, old_hist, new_pairs, ids, n_ids):
-    """History of the new list: each pair that existed before keeps its state, new pairs start at 0.
+def pair_keys(pairs, ids, n_ids):
+    """Each pair's global key ids[a] * n_ids + ids[b]: the same on every rank and after any reorder."""
+    keys = np.empty(pairs.shape[0], dtype=np.int64)
+    for p in range(pairs.shape[0]):
+        keys[p] = ids[pairs[p, 0]] * n_ids + ids[pairs[p, 1]]
+    return keys
 
-    Pairs are matched by the key ids[a] * n_ids + ids[b] (global ids, so this also works after
-    particles are reordered or have moved between ranks). Only pairs with non-zero history count.
-    """
-    width = old_hist.shape[1]
-    new_hist = np.zeros((new_pairs.shape[0], width))
-    active = 0
-    for p in range(old_pairs.shape[0]):
+
+@njit(cache=True)
+def history_table(pairs, hist, ids, n_ids):
+    """The pairs with non-zero history as (sorted global keys, their history rows)."""
+    width = hist.shape[1]
+    keep = np.zeros(pairs.shape[0], dtype=np.bool_)
+    for p in range(pairs.shape[0]):
         for k in range(width):
-            if old_hist[p, k] != 0.0:
-                active += 1
+            if hist[p, k] != 0.0:
+                keep[p] = True
                 break
-    if active == 0:
+    rows = np.nonzero(keep)[0]
+    keys = pair_keys(pairs[rows], ids, n_ids)
+    order = np.argsort(keys, kind="mergesort")
+    return keys[order], hist[rows[order]]
+
+
+@njit(cache=True)
+def carry_table(keys, table, new_pairs, ids, n_ids):
+    """History of a new list from a table of (sorted keys, rows); pairs not in it start at 0."""
+    new_hist = np.zeros((new_pairs.shape[0], table.shape[1]))
+    if keys.shape[0] == 0:
         return new_hist
-    keys = np.empty(active, dtype=np.int64)
-    rows = np.empty(active, dtype=np.int64)
-    m = 0
-    for p in range(old_pairs.shape[0]):
-        for k in range(width):
-            if old_hist[p, k] != 0.0:
-                keys[m] = ids[old_pairs[p, 0]] * n_ids + ids[old_pairs[p, 1]]
-                rows[m] = p
-                m += 1
-                break
-    order = np.argsort(keys)
-    keys = keys[order]
-    rows = rows[order]
     for p in range(new_pairs.shape[0]):
         key = ids[new_pairs[p, 0]] * n_ids + ids[new_pairs[p, 1]]
         at = np.searchsorted(keys, key)
-        if at < active and keys[at] == key:
-            for k in range(width):
-                new_hist[p, k] = old_hist[rows[at], k]
+        if at < keys.shape[0] and keys[at] == key:
+            for k in range(table.shape[1]):
+                new_hist[p, k] = table[at, k]
     return new_hist
+
+
+@njit(cache=True)
+def carry_history(old_pairs, old_hist, new_pairs, ids, n_ids):
+    """History of the new list: each pair that existed before keeps its state, new pairs start at 0.
+
+    Pairs are matched by their global key (`pair_keys`), so this also works after particles are
+    reordered or have moved between ranks. Only pairs with non-zero history count.
+    """
+    keys, table = history_table(old_pairs, old_hist, ids, n_ids)
+    return carry_table(keys, table, new_pairs, ids, n_ids)
+
+
+@njit(cache=True)
+def build_pairs(code, x, radius, ids, n_ids, reach, lo, hi, n_own):
+    """The Verlet list: the search SEARCHES[code] at cutoff R_a + R_b + reach, less the pairs of
+    two ghosts (local index >= n_own), sorted by global key.
+
+    The order by key makes every particle's force a sum in the same order on any number of ranks
+    (and for any search), so a parallel run repeats a serial one bit for bit.
+    """
+    pairs = search_by_code(code, x, radius, ids, reach, lo, hi)
+    if n_own < x.shape[0]:
+        keep = np.empty(pairs.shape[0], dtype=np.bool_)
+        for p in range(pairs.shape[0]):
+            keep[p] = pairs[p, 0] < n_own or pairs[p, 1] < n_own
+        pairs = pairs[keep]
+    order = np.argsort(pair_keys(pairs, ids, n_ids), kind="mergesort")
+    return pairs[order].copy()
 
 
 @njit(cache=True)

@@ -1,0 +1,151 @@
+"""The communicator of a run, and every collective the rest of the code uses (the reductions module).
+
+`world()` starts MPI only when the process was launched with more than one rank (`mpiexec -n K`,
+`srun`): mpi4py is imported then and never otherwise, so a serial run needs no MPI library. The
+communicator is a clone of COMM_WORLD, so that fluidsweep's messages cannot meet a caller's.
+`SerialComm` stands in with the same methods for one rank.
+
+Only the methods here talk to MPI: arrays go through the buffer interface (no pickling) on the
+per-step paths (`max_`, `sum_`, `shift`), objects through pickle on the rare ones (rebuilds,
+output). Reductions are done in a fixed order (`gather` to rank 0, combine in rank order,
+broadcast), so every rank holds the same bits whatever MPI's own reduction tree does.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import traceback
+
+import numpy as np
+
+# Environment variables by which launchers (MPICH/Intel hydra and PMI-2 srun; Open MPI) announce
+# the number of ranks; a PMIx launch announces itself by PMIX_RANK.
+SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE")
+
+
+def launched_by_mpi() -> bool:
+    """True when a launcher started this process as one of several ranks (or FLUIDSWEEP_MPI=1
+    says so, for a launcher that sets none of SIZE_VARIABLES)."""
+    if os.environ.get("FLUIDSWEEP_MPI") == "1" or "PMIX_RANK" in os.environ:
+        return True
+    return any(os.environ.get(name, "1").isdigit() and int(os.environ.get(name, "1")) > 1
+               for name in SIZE_VARIABLES)
+
+
+def world() -> SerialComm | MpiComm:
+    """This run's communicator: MPI's when launched on several ranks, else the serial stand-in."""
+    if not launched_by_mpi():
+        return SerialComm()
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    return MpiComm(comm.Clone()) if comm.Get_size() > 1 else SerialComm()
+
+
+class SerialComm:
+    """One rank: every collective returns its input."""
+
+    rank = 0
+    size = 1
+    root = True
+
+    def max_(self, values: np.ndarray) -> np.ndarray:
+        return np.array(values, dtype=float)
+
+    def sum_(self, values: np.ndarray) -> np.ndarray:
+        return np.array(values, dtype=float)
+
+    def gather(self, obj) -> list | None:
+        return [obj]
+
+    def allgather(self, obj) -> list:
+        return [obj]
+
+    def bcast(self, obj):
+        return obj
+
+    def alltoall(self, objs: list) -> list:
+        return list(objs)
+
+    def shift(self, to_left, to_right, from_left, from_right) -> None:
+        """No neighbours: nothing arrives."""
+
+    def sendrecv_neighbours(self, to_left, to_right):
+        return None, None
+
+    def abort(self, code: int = 1) -> None:
+        sys.exit(code)
+
+
+class MpiComm:
+    """K ranks in a row (slab r has neighbours r - 1 and r + 1) on an mpi4py communicator."""
+
+    def __init__(self, comm):
+        from mpi4py import MPI
+
+        self._mpi = MPI
+        self.comm = comm
+        self.rank = comm.Get_rank()
+        self.size = comm.Get_size()
+        self.root = self.rank == 0
+        self.left = self.rank - 1 if self.rank > 0 else MPI.PROC_NULL
+        self.right = self.rank + 1 if self.rank < self.size - 1 else MPI.PROC_NULL
+
+    def max_(self, values: np.ndarray) -> np.ndarray:
+        """Element-wise maximum over the ranks (exact: max does not round)."""
+        send = np.ascontiguousarray(values, dtype=float)
+        out = np.empty_like(send)
+        self.comm.Allreduce(send, out, op=self._mpi.MAX)
+        return out
+
+    def sum_(self, values: np.ndarray) -> np.ndarray:
+        """Element-wise sum over the ranks, added in rank order so that every rank gets the same bits."""
+        send = np.ascontiguousarray(values, dtype=float)
+        every = np.empty((self.size,) + send.shape)
+        self.comm.Allgather(send, every)
+        out = every[0].copy()
+        for r in range(1, self.size):
+            out += every[r]
+        return out
+
+    def gather(self, obj) -> list | None:
+        """Every rank's obj on rank 0 (in rank order); None on the others."""
+        return self.comm.gather(obj, root=0)
+
+    def allgather(self, obj) -> list:
+        return self.comm.allgather(obj)
+
+    def bcast(self, obj):
+        return self.comm.bcast(obj, root=0)
+
+    def alltoall(self, objs: list) -> list:
+        """objs[r] goes to rank r; returns what each rank sent here, in rank order."""
+        return self.comm.alltoall(objs)
+
+    def shift(self, to_left, to_right, from_left, from_right) -> None:
+        """Send float arrays to both neighbours and receive theirs in place (the per-step ghost
+        refresh): to_right arrives as the right neighbour's from_left, and the other way round."""
+        self.comm.Sendrecv(to_right, dest=self.right, recvbuf=from_left, source=self.left)
+        self.comm.Sendrecv(to_left, dest=self.left, recvbuf=from_right, source=self.right)
+
+    def sendrecv_neighbours(self, to_left, to_right):
+        """Objects to both neighbours; returns (from the left, from the right), None at the ends."""
+        from_left = self.comm.sendrecv(to_right, dest=self.right, source=self.left)
+        from_right = self.comm.sendrecv(to_left, dest=self.left, source=self.right)
+        return from_left, from_right
+
+    def abort(self, code: int = 1) -> None:
+        self.comm.Abort(code)
+
+
+def fail_all(comm, exc: BaseException) -> None:
+    """Stop every rank after an error that only this rank may have seen: its message (and
+    traceback) on stderr with the rank named, then MPI_Abort, so no other rank waits forever in a
+    collective. On one rank the error is simply raised again."""
+    if comm.size == 1:
+        raise exc
+    detail = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    print(f"fluidsweep: rank {comm.rank} of {comm.size} failed: {type(exc).__name__}: {exc}\n{detail}",
+          file=sys.stderr, flush=True)
+    comm.abort(1)
