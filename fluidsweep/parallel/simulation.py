@@ -63,6 +63,8 @@ class ParallelSimulation(Simulation):
         self.n_own = int(mine.sum())
         self.loc = {name: getattr(state, name)[mine].copy() for name in OWNED_FIELDS}
         keys, table = history_table(state.pairs, state.hist, state.ids, self.n_ids)
+        if table.shape[1] != self.hist_width:  # a new state: no list, no history yet
+            table = np.zeros((0, self.hist_width))
         self._build(keys, table, migrate=False)
         if state.step == 0:
             self._prime()
