@@ -14,8 +14,10 @@ broadcast), so every rank holds the same bits whatever MPI's own reduction tree 
 from __future__ import annotations
 
 import os
+import pickle
 import sys
 import traceback
+from collections import Counter
 
 import numpy as np
 
@@ -49,6 +51,7 @@ class SerialComm:
     rank = 0
     size = 1
     root = True
+    sent = Counter()  # nothing is ever sent
 
     def max_(self, values: np.ndarray) -> np.ndarray:
         return np.array(values, dtype=float)
@@ -91,11 +94,19 @@ class MpiComm:
         self.root = self.rank == 0
         self.left = self.rank - 1 if self.rank > 0 else MPI.PROC_NULL
         self.right = self.rank + 1 if self.rank < self.size - 1 else MPI.PROC_NULL
+        self.counting = False  # `fluidsweep bench scaling` counts the bytes each call sends
+        self.sent = Counter()
+
+    def _count(self, kind: str, *payload) -> None:
+        if self.counting:
+            self.sent[kind] += sum(p.nbytes if isinstance(p, np.ndarray) else len(pickle.dumps(p, 5))
+                                   for p in payload)
 
     def max_(self, values: np.ndarray) -> np.ndarray:
         """Element-wise maximum over the ranks (exact: max does not round)."""
         send = np.ascontiguousarray(values, dtype=float)
         out = np.empty_like(send)
+        self._count("reductions", send)
         self.comm.Allreduce(send, out, op=self._mpi.MAX)
         return out
 
@@ -103,6 +114,7 @@ class MpiComm:
         """Element-wise sum over the ranks, added in rank order so that every rank gets the same bits."""
         send = np.ascontiguousarray(values, dtype=float)
         every = np.empty((self.size,) + send.shape)
+        self._count("reductions", send)
         self.comm.Allgather(send, every)
         out = every[0].copy()
         for r in range(1, self.size):
@@ -111,26 +123,34 @@ class MpiComm:
 
     def gather(self, obj) -> list | None:
         """Every rank's obj on rank 0 (in rank order); None on the others."""
+        self._count("output", obj)
         return self.comm.gather(obj, root=0)
 
     def allgather(self, obj) -> list:
+        """Every rank's obj on every rank (the gas's particles)."""
+        self._count("gas particles", obj)
         return self.comm.allgather(obj)
 
     def bcast(self, obj):
+        self._count("broadcast", obj)
         return self.comm.bcast(obj, root=0)
 
     def alltoall(self, objs: list) -> list:
         """objs[r] goes to rank r; returns what each rank sent here, in rank order."""
+        self._count("migration", *[o for r, o in enumerate(objs) if r != self.rank and o is not None])
         return self.comm.alltoall(objs)
 
     def shift(self, to_left, to_right, from_left, from_right) -> None:
         """Send float arrays to both neighbours and receive theirs in place (the per-step ghost
         refresh): to_right arrives as the right neighbour's from_left, and the other way round."""
+        self._count("ghost refresh", to_left, to_right)
         self.comm.Sendrecv(to_right, dest=self.right, recvbuf=from_left, source=self.left)
         self.comm.Sendrecv(to_left, dest=self.left, recvbuf=from_right, source=self.right)
 
     def sendrecv_neighbours(self, to_left, to_right):
         """Objects to both neighbours; returns (from the left, from the right), None at the ends."""
+        self._count("ghost lists", *[o for o, to in ((to_left, self.left), (to_right, self.right))
+                                     if to != self._mpi.PROC_NULL])
         from_left = self.comm.sendrecv(to_right, dest=self.right, source=self.left)
         from_right = self.comm.sendrecv(to_left, dest=self.left, source=self.right)
         return from_left, from_right

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.neighbors import build_pairs, carry_table, history_table, pair_keys
@@ -109,7 +110,10 @@ class ParallelSimulation(Simulation):
         self.inv_mass = 1.0 / L["mass"]
         self.inv_inertia = 1.0 / (0.4 * L["mass"] * L["radius"] ** 2)
         self.wall_hist = np.ascontiguousarray(L["wall_hist"]).reshape(-1, 3)
-        self.buffers = (np.empty((self.n_from_left, 9)), np.empty((self.n_from_right, 9)))
+        self.receive = (np.empty((self.n_from_left, 9)), np.empty((self.n_from_right, 9)))
+        self.send = (np.empty((len(self.send_left), 9)), np.empty((len(self.send_right), 9)))
+        a = self.all
+        self.owned_views = (a["x"][:no], a["v"][:no], a["w"][:no], self.f[:no], self.tq[:no])
 
     def _ghost_data(self, rows):
         return {name: self.loc[name][rows] for name in GHOST_FIELDS}
@@ -185,16 +189,14 @@ class ParallelSimulation(Simulation):
 
     def _refresh_ghosts(self) -> None:
         """The forward exchange: the owners' x, v, w into their ghosts on the neighbours."""
-        a, no = self.all, self.n_own
-        to_left = np.hstack((a["x"][self.send_left], a["v"][self.send_left], a["w"][self.send_left]))
-        to_right = np.hstack((a["x"][self.send_right], a["v"][self.send_right], a["w"][self.send_right]))
-        from_left, from_right = self.buffers
+        a = self.all
+        to_left, to_right = self.send
+        from_left, from_right = self.receive
+        _pack(a["x"], a["v"], a["w"], self.send_left, to_left)
+        _pack(a["x"], a["v"], a["w"], self.send_right, to_right)
         self.comm.shift(to_left, to_right, from_left, from_right)
-        for start, buf in ((no, from_left), (no + self.n_from_left, from_right)):
-            end = start + len(buf)
-            a["x"][start:end] = buf[:, 0:3]
-            a["v"][start:end] = buf[:, 3:6]
-            a["w"][start:end] = buf[:, 6:9]
+        _unpack(from_left, self.n_own, a["x"], a["v"], a["w"])
+        _unpack(from_right, self.n_own + self.n_from_left, a["x"], a["v"], a["w"])
 
     def _dem_steps(self, nsteps: int) -> None:
         s, comm = self.state, self.comm
@@ -204,10 +206,9 @@ class ParallelSimulation(Simulation):
         half = 0.5 * self.dt
         trigger = (0.5 * self.skin) ** 2
         for _ in range(nsteps):
-            no, a = self.n_own, self.all
-            bad, moved2 = integrate.kick_drift(
-                a["x"][:no], a["v"][:no], a["w"][:no], self.f[:no], self.tq[:no], self.inv_mass,
-                self.inv_inertia, half, self.dt, self.lo, self.hi, self.loc["x_build"])
+            x, v, w, f, tq = self.owned_views
+            bad, moved2 = integrate.kick_drift(x, v, w, f, tq, self.inv_mass, self.inv_inertia, half,
+                                               self.dt, self.lo, self.hi, self.loc["x_build"])
             s.step += 1
             s.time = s.step * self.dt
             moved2, failed = comm.max_(np.array([moved2, float(bad >= 0)]))
@@ -216,15 +217,15 @@ class ParallelSimulation(Simulation):
             if moved2 > trigger:
                 self._build()
                 self.rebuilds += 1
-                no, a = self.n_own, self.all
+                x, v, w, f, tq = self.owned_views
             else:
                 self._refresh_ghosts()
+            a = self.all
             worst, who, contacts, formed, ruptured = integrate.compute_forces(
                 a["x"], a["v"], a["w"], self.f, self.tq, a["radius"], a["mass"], self.wall_hist,
                 self.pairs, self.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp,
-                fields, gp, self.dt, no)
-            integrate.kick(a["v"][:no], a["w"][:no], self.f[:no], self.tq[:no], self.inv_mass,
-                           self.inv_inertia, half)
+                fields, gp, self.dt, self.n_own)
+            integrate.kick(v, w, f, tq, self.inv_mass, self.inv_inertia, half)
             self._local_counts[0] = contacts
             self._local_counts[1] += formed
             self._local_counts[2] += ruptured
@@ -298,6 +299,27 @@ class ParallelSimulation(Simulation):
 
     def kinetic_energy(self) -> float:
         return super().kinetic_energy() if self.root else math.nan
+
+
+@njit(cache=True)
+def _pack(x, v, w, rows, buf):
+    """buf[m] = (x, v, w) of particle rows[m]: the ghosts a neighbour is sent each step."""
+    for m in range(rows.shape[0]):
+        i = rows[m]
+        for k in range(3):
+            buf[m, k] = x[i, k]
+            buf[m, 3 + k] = v[i, k]
+            buf[m, 6 + k] = w[i, k]
+
+
+@njit(cache=True)
+def _unpack(buf, start, x, v, w):
+    """The received ghosts into rows start, start + 1, ... of x, v, w."""
+    for m in range(buf.shape[0]):
+        for k in range(3):
+            x[start + m, k] = buf[m, k]
+            v[start + m, k] = buf[m, 3 + k]
+            w[start + m, k] = buf[m, 6 + k]
 
 
 def _off():

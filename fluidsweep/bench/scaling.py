@@ -1,0 +1,207 @@
+"""`fluidsweep bench scaling`: strong scaling of a fluidised bed over MPI slabs, and the bytes each
+rank sends per step against the slab count.
+
+The bed: N spheres of 1 mm (E x 1e-3 as in studies/umf-dry, dt ~3.4 us) in a pseudo-2D box
+W = N / 200 mm wide, poured on a lattice, settled for 0.1 s and fluidised at U = 1.2 m/s
+(about 1.6 u_mf) for 0.05 s, on 2 ranks (bit for bit what one rank would give). From that
+checkpoint each measurement is `mpiexec -n K python -m fluidsweep.bench.scaling` (the worker
+below): it continues the run for --warmup steps (JIT and caches), then times --steps steps
+between two barriers. The ranks take turns in interleaved rounds (1, 2, 2, 1, 1, 2, ...); the
+table gives the median wall time per step, the speed-up and the parallel efficiency T_1 / (K T_K).
+
+The bytes are counted in `parallel.comm` by kind: the per-step ghost refresh (x, v, w of the
+ghosts), the ghost lists and the migration at list builds, the reductions, the particles the gas
+gathers at each gas step, over --steps steps on K = 1..--max-ranks (oversubscribed: the bytes do
+not depend on the cores). The projection to 64 and 512 ranks follows from them (`project`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fluidsweep.bench.tables import markdown, write_csv
+
+KINDS = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles")
+# A cluster network for the projection: 10 GB/s per link and 2 us per message (InfiniBand HDR
+# class); stated, not measured here.
+BANDWIDTH = 10e9
+LATENCY = 2e-6
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n", type=int, default=20000, help="particles")
+    p.add_argument("--steps", type=int, default=500, help="timed DEM steps per measurement")
+    p.add_argument("--warmup", type=int, default=100, help="steps before the clock starts")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds of 1 and 2 ranks")
+    p.add_argument("--max-ranks", type=int, default=8, help="largest K for the byte counts")
+    p.add_argument("--velocity", type=float, default=1.2, help="gas inlet velocity, m/s")
+    p.add_argument("--out", default="bench-results/scaling", help="folder for CSV, MD and the bed")
+    p.add_argument("--quick", action="store_true", help="a 600-sphere bed and few steps (tests)")
+
+
+def bed_scene(n: int, velocity: float, quick: bool) -> dict:
+    width = max(0.01, n / 200 * 1e-3)
+    rows = n / (width / 1.1e-3)
+    return {
+        "name": f"scaling-{n}",
+        "domain": {"width": width, "height": round(2.5 * rows * 1.1e-3, 3), "thickness": 1e-3},
+        "particles": {"count": n},
+        "gas": {"inlet_velocity": velocity, "startup_time": 0.0},
+        "numerics": {"stiffness_scale": 1e-3, "gas_substeps": 25},
+        "run": {"settle_time": 0.01 if quick else 0.1, "duration": 0.005 if quick else 0.05,
+                "output_interval": 0.005 if quick else 0.05},
+        "output": {"snapshots": False},
+    }
+
+
+def mpiexec(k: int, args: list, timeout: float = 3600) -> None:
+    cmd = ["mpiexec", "-n", str(k), sys.executable, *map(str, args)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if proc.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stderr[-4000:]}")
+
+
+def prepare(out: Path, n: int, velocity: float, quick: bool) -> Path:
+    """The fluidised bed's run directory (kept: a second bench run reuses it)."""
+    from fluidsweep.scene import Scene
+
+    bed = out / f"bed-{n}-{velocity:g}"
+    if (bed / "summary.json").is_file() and json.loads((bed / "summary.json").read_text())["status"] == "ok":
+        return bed
+    scene = out / f"bed-{n}.toml"
+    out.mkdir(parents=True, exist_ok=True)
+    scene.write_text(Scene.from_dict(bed_scene(n, velocity, quick)).to_toml())
+    print(f"preparing the bed: {n} spheres, settled and fluidised on 2 ranks ...", flush=True)
+    mpiexec(2, ["-m", "fluidsweep.cli", "run", scene, "--out", bed, "--quiet"])
+    return bed
+
+
+def measure(bed: Path, k: int, steps: int, warmup: int, result: Path) -> dict:
+    mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result])
+    return json.loads(result.read_text())
+
+
+def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
+    """Under mpiexec: continue the bed's run, time `steps` steps, count the bytes sent."""
+    from fluidsweep.engine import Simulation
+    from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint
+    from fluidsweep.parallel.comm import world
+    from fluidsweep.scene import Scene
+
+    comm = world()
+    scene = Scene.from_toml(bed / "scene.toml")
+    state, _ = read_checkpoint(bed / "checkpoint.h5")
+    gas = read_gas_checkpoint(bed / "checkpoint.h5")
+    if comm.size > 1:
+        from fluidsweep.parallel.simulation import ParallelSimulation
+
+        sim = ParallelSimulation(scene, state, gas, comm)
+    else:
+        sim = Simulation(scene, state, gas)
+    sim.advance(warmup)
+    comm.counting = True
+    comm.sent.clear()
+    rebuilds = sim.rebuilds
+    comm.max_(np.zeros(1))  # barrier
+    t0 = time.perf_counter()
+    sim.advance(steps)
+    comm.max_(np.zeros(1))
+    seconds = time.perf_counter() - t0
+    comm.counting = False
+    sent = comm.gather({kind: comm.sent.get(kind, 0) for kind in KINDS}
+                       | {"n_own": getattr(sim, "n_own", state.n)})
+    if comm.root:
+        result.write_text(json.dumps({"ranks": comm.size, "steps": steps, "seconds": seconds,
+                                      "rebuilds": sim.rebuilds - rebuilds, "n": state.n,
+                                      "per_rank": sent, **sim.decomposition()}))
+
+
+def project(volume: dict, t_step_1: float, n: int, ranks: int, weak_n_per_rank: int) -> dict:
+    """Time per step on `ranks` ranks, from the measured bytes per rank per step (interior rank,
+    K-independent for slabs) and the 1-rank step time, for the stated network.
+
+    Strong (this bed): compute t_1 / K; a slab must stay wider than the ghost range, so K is
+    capped at the slabs that fit. Weak (weak_n_per_rank per rank, the bed K times taller):
+    compute constant. Ghost bytes per rank are constant in both; the gas's gathered particles
+    grow with the total N (every rank receives all of them)."""
+    dem_bytes = volume["ghost refresh"] + volume["ghost lists"] + volume["migration"]
+    messages = 2 + 2 + 2 * math.log2(ranks)  # ghost shifts, reductions (tree depth)
+    gas_per_particle = volume["gas particles per particle"]
+    out = {}
+    for mode, total_n, compute in (("strong", n, t_step_1 / ranks),
+                                   ("weak", weak_n_per_rank * ranks, t_step_1 * weak_n_per_rank / n)):
+        gas_bytes = gas_per_particle * total_n  # received by every rank per step
+        comm_time = LATENCY * messages + (dem_bytes + gas_bytes) / BANDWIDTH
+        out[mode] = {"compute_s": compute, "comm_s": comm_time, "gas_bytes": gas_bytes,
+                     "efficiency": compute / (compute + comm_time)}
+    return out
+
+
+def main(args) -> int:
+    out = Path(args.out)
+    n = 600 if args.quick else args.n
+    steps = 60 if args.quick else args.steps
+    warmup = 20 if args.quick else args.warmup
+    bed = prepare(out, n, args.velocity, args.quick)
+    work = out / "measurements"
+    work.mkdir(parents=True, exist_ok=True)
+    # strong scaling, interleaved rounds
+    order = []
+    for r in range(args.rounds):
+        order += [1, 2] if r % 2 == 0 else [2, 1]
+    times = {1: [], 2: []}
+    for i, k in enumerate(order):
+        m = measure(bed, k, steps, warmup, work / f"time-{i}-{k}.json")
+        times[k].append(m["seconds"] / m["steps"])
+        print(f"round {i // 2 + 1}: {k} rank(s) {1e3 * times[k][-1]:.2f} ms/step", flush=True)
+    t1, t2 = statistics.median(times[1]), statistics.median(times[2])
+    strong = [{"ranks": 1, "ms_per_step": 1e3 * t1, "spread_ms": 1e3 * (max(times[1]) - min(times[1])),
+               "speedup": 1.0, "efficiency": 1.0},
+              {"ranks": 2, "ms_per_step": 1e3 * t2, "spread_ms": 1e3 * (max(times[2]) - min(times[2])),
+               "speedup": t1 / t2, "efficiency": t1 / (2 * t2)}]
+    # bytes against the slab count
+    volume_rows = []
+    for k in range(1, args.max_ranks + 1):
+        m = measure(bed, k, steps, warmup, work / f"bytes-{k}.json")
+        per = m["per_rank"]
+        row = {"ranks": k, "rebuilds": m["rebuilds"]}
+        for kind in KINDS:
+            each = [p[kind] / steps for p in per]
+            row[f"{kind} B/step (mean)"] = float(np.mean(each))
+            row[f"{kind} B/step (max)"] = float(np.max(each))
+        row["owned (min-max)"] = f"{min(p['n_own'] for p in per)}-{max(p['n_own'] for p in per)}"
+        volume_rows.append(row)
+        print(f"{k} ranks: " + ", ".join(f"{kind} {row[f'{kind} B/step (max)']:.0f}" for kind in KINDS),
+              flush=True)
+    last = volume_rows[-1]
+    volume = {kind: last[f"{kind} B/step (max)"] for kind in KINDS}
+    volume["gas particles per particle"] = last["gas particles B/step (max)"] * last["ranks"] / n
+    projection = []
+    for k in (64, 512):
+        p = project(volume, t1, n, k, n // 2)
+        for mode in ("strong", "weak"):
+            projection.append({"ranks": k, "mode": mode, "compute ms": 1e3 * p[mode]["compute_s"],
+                               "comm ms": 1e3 * p[mode]["comm_s"], "efficiency": p[mode]["efficiency"]})
+    write_csv(out / "strong.csv", strong)
+    write_csv(out / "bytes.csv", volume_rows)
+    write_csv(out / "projection.csv", projection)
+    text = "\n\n".join([
+        "## Strong scaling", markdown(strong, {k: k for k in strong[0]}),
+        "## Bytes sent per rank per step", markdown(volume_rows, {k: k for k in volume_rows[0]}),
+        "## Projection", markdown(projection, {k: k for k in projection[0]})]) + "\n"
+    (out / "scaling.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    worker(Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4]))
