@@ -111,6 +111,7 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
     comm.counting = True
     comm.sent.clear()
     rebuilds = sim.rebuilds
+    gas_steps = sim.gas.state.steps if sim.gas is not None and sim.gas.active else 0
     comm.max_(np.zeros(1))  # barrier
     t0 = time.perf_counter()
     sim.advance(steps)
@@ -122,6 +123,8 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
     if comm.root:
         result.write_text(json.dumps({"ranks": comm.size, "steps": steps, "seconds": seconds,
                                       "rebuilds": sim.rebuilds - rebuilds, "n": state.n,
+                                      "gas_steps": (sim.gas.state.steps if sim.gas is not None else 0)
+                                      - gas_steps,
                                       "per_rank": sent, **sim.decomposition()}))
 
 
@@ -173,7 +176,7 @@ def main(args) -> int:
     for k in range(1, args.max_ranks + 1):
         m = measure(bed, k, steps, warmup, work / f"bytes-{k}.json")
         per = m["per_rank"]
-        row = {"ranks": k, "rebuilds": m["rebuilds"]}
+        row = {"ranks": k, "rebuilds": m["rebuilds"], "gas steps": m["gas_steps"]}
         for kind in KINDS:
             each = [p[kind] / steps for p in per]
             row[f"{kind} B/step (mean)"] = float(np.mean(each))
