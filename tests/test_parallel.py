@@ -304,3 +304,20 @@ def test_slabs_keep_the_ghost_range_and_refuse_too_many():
     assert np.diff(bounds).min() >= 0.003 - 1e-15
     with pytest.raises(DecompositionError, match="use at most 3 ranks"):
         place_faces(h, edges, 4, 0.003)
+
+
+def test_a_study_runs_its_cases_on_two_ranks_each(tmp_path):
+    """[execution] ranks_per_case = 2: each case runs under mpiexec and gives the serial result."""
+    from fluidsweep.sweep import Study, local_client, run_study
+
+    path = tmp_path / "s.toml"
+    path.write_text('scene = "test-bed"\n[set]\n"run.settle_time" = 0.005\n"run.duration" = 0.005\n'
+                    '[sweep]\n"particles.friction" = [0.2]\n[execution]\nranks_per_case = 2\n')
+    study = Study.from_toml(path)
+    with local_client(1) as client:
+        run_study(study, tmp_path / "out", client)
+    (case,) = study.cases()
+    case_dir = tmp_path / "out" / "cases" / case.case_id
+    assert summary(case_dir)["status"] == "ok" and summary(case_dir)["ranks"] == 2
+    run(case.scene, tmp_path / "serial", quiet=True)
+    assert_same_run(tmp_path / "serial", case_dir)
