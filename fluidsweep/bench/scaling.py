@@ -7,7 +7,9 @@ W = N / 200 mm wide, poured on a lattice, settled for 0.1 s and fluidised at U =
 checkpoint each measurement is `mpiexec -n K python -m fluidsweep.bench.scaling` (the worker
 below): it continues the run for --warmup steps (JIT and caches), then times --steps steps
 between two barriers. The ranks take turns in interleaved rounds (1, 2, 2, 1, 1, 2, ...); the
-table gives the median wall time per step, the speed-up and the parallel efficiency T_1 / (K T_K).
+table gives the median wall time per step, the speed-up and the parallel efficiency T_1 / (K T_K),
+and the same for the particle part alone (the time outside the gas steps, which every rank
+repeats whole).
 
 The bytes are counted in `parallel.comm` by kind: the per-step ghost refresh (x, v, w of the
 ghosts), the ghost lists and the migration at list builds, the reductions, the particles the gas
@@ -85,6 +87,20 @@ def prepare(out: Path, n: int, velocity: float, quick: bool) -> Path:
     return bed
 
 
+def bed_slabs(bed: Path) -> int:
+    """Slabs of at least the ghost range that fit across the bed's height (its densest 99 %)."""
+    from fluidsweep.engine import Simulation
+    from fluidsweep.io.checkpoint import read_checkpoint
+    from fluidsweep.scene import Scene
+
+    scene = Scene.from_toml(bed / "scene.toml")
+    state, _ = read_checkpoint(bed / "checkpoint.h5")
+    sim = Simulation.__new__(Simulation)
+    sim._configure(scene, state, None)
+    ghost_range = 2.0 * float(state.radius.max()) + sim.reach
+    return max(1, int(np.quantile(state.x[:, 1], 0.99) // ghost_range))
+
+
 def measure(bed: Path, k: int, steps: int, warmup: int, result: Path) -> dict:
     mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result])
     return json.loads(result.read_text())
@@ -107,7 +123,18 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
         sim = ParallelSimulation(scene, state, gas, comm)
     else:
         sim = Simulation(scene, state, gas)
+    gas_seconds = [0.0]
+    if sim.gas is not None:  # the gas steps' share of the time (the gas is replicated on every rank)
+        plain_step = sim.gas.step
+
+        def timed_step(*args):
+            t = time.perf_counter()
+            plain_step(*args)
+            gas_seconds[0] += time.perf_counter() - t
+
+        sim.gas.step = timed_step
     sim.advance(warmup)
+    gas_seconds[0] = 0.0
     comm.counting = True
     comm.sent.clear()
     rebuilds = sim.rebuilds
@@ -122,31 +149,39 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
                        | {"n_own": getattr(sim, "n_own", state.n)})
     if comm.root:
         result.write_text(json.dumps({"ranks": comm.size, "steps": steps, "seconds": seconds,
+                                      "gas_seconds": gas_seconds[0],
                                       "rebuilds": sim.rebuilds - rebuilds, "n": state.n,
                                       "gas_steps": (sim.gas.state.steps if sim.gas is not None else 0)
                                       - gas_steps,
                                       "per_rank": sent, **sim.decomposition()}))
 
 
-def project(volume: dict, t_step_1: float, n: int, ranks: int, weak_n_per_rank: int) -> dict:
-    """Time per step on `ranks` ranks, from the measured bytes per rank per step (interior rank,
-    K-independent for slabs) and the 1-rank step time, for the stated network.
+def project(volume: dict, particle_s: float, gas_s: float, n: int, ranks: int, n_per_rank: int,
+            max_slabs: int) -> list[dict]:
+    """Time per step on `ranks` ranks from the measured bytes per rank per step (an interior
+    rank's, which does not depend on K for slabs) and the 1-rank times of the particle part and of
+    the gas steps, on the stated network (BANDWIDTH, LATENCY).
 
-    Strong (this bed): compute t_1 / K; a slab must stay wider than the ghost range, so K is
-    capped at the slabs that fit. Weak (weak_n_per_rank per rank, the bed K times taller):
-    compute constant. Ghost bytes per rank are constant in both; the gas's gathered particles
-    grow with the total N (every rank receives all of them)."""
+    Strong (this bed): the particle part divides over at most `max_slabs` slabs (a slab must stay
+    wider than the ghost range); weak (n_per_rank per rank, the bed K times taller): it stays.
+    Ghost bytes per rank are the same in both. The gas is stepped whole on every rank: its time
+    stays (strong) or grows with the grid, i.e. with K (weak), and every rank receives all the
+    particles at each gas step."""
     dem_bytes = volume["ghost refresh"] + volume["ghost lists"] + volume["migration"]
-    messages = 2 + 2 + 2 * math.log2(ranks)  # ghost shifts, reductions (tree depth)
-    gas_per_particle = volume["gas particles per particle"]
-    out = {}
-    for mode, total_n, compute in (("strong", n, t_step_1 / ranks),
-                                   ("weak", weak_n_per_rank * ranks, t_step_1 * weak_n_per_rank / n)):
-        gas_bytes = gas_per_particle * total_n  # received by every rank per step
-        comm_time = LATENCY * messages + (dem_bytes + gas_bytes) / BANDWIDTH
-        out[mode] = {"compute_s": compute, "comm_s": comm_time, "gas_bytes": gas_bytes,
-                     "efficiency": compute / (compute + comm_time)}
-    return out
+    messages = 2 + 2 * math.log2(ranks)  # two ghost shifts; two reductions of tree depth log2 K
+    rows = []
+    for mode, total_n, particle in (("strong", n, particle_s / min(ranks, max_slabs)),
+                                    ("weak", n_per_rank * ranks, particle_s * n_per_rank / n)):
+        gas = gas_s * total_n / n
+        gas_bytes = volume["gas particles per particle"] * total_n
+        comm = LATENCY * messages + (dem_bytes + gas_bytes) / BANDWIDTH
+        dem_comm = LATENCY * messages + dem_bytes / BANDWIDTH
+        ideal = (particle_s + gas_s) * total_n / n / ranks
+        rows.append({"ranks": ranks, "mode": mode, "particles": total_n,
+                     "particle ms": 1e3 * particle, "gas ms": 1e3 * gas, "comm ms": 1e3 * comm,
+                     "efficiency": ideal / (particle + gas + comm),
+                     "particle-part efficiency": particle_s * total_n / n / ranks / (particle + dem_comm)})
+    return rows
 
 
 def main(args) -> int:
@@ -161,16 +196,21 @@ def main(args) -> int:
     order = []
     for r in range(args.rounds):
         order += [1, 2] if r % 2 == 0 else [2, 1]
-    times = {1: [], 2: []}
+    times, gas = {1: [], 2: []}, {1: [], 2: []}
     for i, k in enumerate(order):
         m = measure(bed, k, steps, warmup, work / f"time-{i}-{k}.json")
         times[k].append(m["seconds"] / m["steps"])
-        print(f"round {i // 2 + 1}: {k} rank(s) {1e3 * times[k][-1]:.2f} ms/step", flush=True)
+        gas[k].append(m["gas_seconds"] / m["steps"])
+        print(f"round {i // 2 + 1}: {k} rank(s) {1e3 * times[k][-1]:.2f} ms/step "
+              f"({1e3 * gas[k][-1]:.2f} of it in gas steps)", flush=True)
     t1, t2 = statistics.median(times[1]), statistics.median(times[2])
-    strong = [{"ranks": 1, "ms_per_step": 1e3 * t1, "spread_ms": 1e3 * (max(times[1]) - min(times[1])),
-               "speedup": 1.0, "efficiency": 1.0},
-              {"ranks": 2, "ms_per_step": 1e3 * t2, "spread_ms": 1e3 * (max(times[2]) - min(times[2])),
-               "speedup": t1 / t2, "efficiency": t1 / (2 * t2)}]
+    d1 = statistics.median(t - g for t, g in zip(times[1], gas[1], strict=True))
+    d2 = statistics.median(t - g for t, g in zip(times[2], gas[2], strict=True))
+    strong = [{"ranks": k, "ms_per_step": 1e3 * t, "spread_ms": 1e3 * (max(times[k]) - min(times[k])),
+               "gas_ms_per_step": 1e3 * statistics.median(gas[k]), "speedup": t1 / t,
+               "efficiency": t1 / (k * t), "particle_part_ms": 1e3 * d,
+               "particle_part_efficiency": d1 / (k * d)}
+              for k, t, d in ((1, t1, d1), (2, t2, d2))]
     # bytes against the slab count
     volume_rows = []
     for k in range(1, args.max_ranks + 1):
@@ -188,12 +228,9 @@ def main(args) -> int:
     last = volume_rows[-1]
     volume = {kind: last[f"{kind} B/step (max)"] for kind in KINDS}
     volume["gas particles per particle"] = last["gas particles B/step (max)"] * last["ranks"] / n
-    projection = []
-    for k in (64, 512):
-        p = project(volume, t1, n, k, n // 2)
-        for mode in ("strong", "weak"):
-            projection.append({"ranks": k, "mode": mode, "compute ms": 1e3 * p[mode]["compute_s"],
-                               "comm ms": 1e3 * p[mode]["comm_s"], "efficiency": p[mode]["efficiency"]})
+    max_slabs = bed_slabs(bed)
+    projection = [row for k in (64, 512)
+                  for row in project(volume, d1, t1 - d1, n, k, n // 2, max_slabs)]
     write_csv(out / "strong.csv", strong)
     write_csv(out / "bytes.csv", volume_rows)
     write_csv(out / "projection.csv", projection)
