@@ -154,7 +154,7 @@ class Simulation:
         self.contacts = 0
         self.bridges_formed = 0  # by this object's steps
         self.bridges_ruptured = 0
-        self.gas = GasPhase(scene, self.dt) if scene.get("gas") is not None else None
+        self.gas = self._make_gas(scene) if scene.get("gas") is not None else None
         self.gas_start_step = round(scene["run"]["settle_time"] / self.dt)  # the gas starts here
         self.gp = self.gas.params if self.gas else np.zeros(0)
         if gas_state is not None:  # resumed after the gas had started
@@ -185,7 +185,7 @@ class Simulation:
         target = s.step + nsteps
         while True:
             if gas is not None and not gas.active and s.step >= self.gas_start_step:
-                gas.start(*self._gas_particles())
+                self._gas_start()
             if s.step >= target:
                 return
             n = target - s.step
@@ -196,12 +196,18 @@ class Simulation:
                     n = min(n, self.gas_start_step - s.step)
             self._dem_steps(n)
             if gas is not None and gas.active and (s.step - self.gas_start_step) % gas.substeps == 0:
-                gas.step(*self._gas_particles())
+                self._gas_step()
 
-    def _gas_particles(self):
-        """Positions, velocities and radii of all particles, in id order, for the gas."""
+    def _make_gas(self, scene: Scene) -> GasPhase:
+        return GasPhase(scene, self.dt)
+
+    def _gas_start(self) -> None:
         s = self.state
-        return s.x, s.v, s.radius
+        self.gas.start(s.x, s.v, s.radius)
+
+    def _gas_step(self) -> None:
+        s = self.state
+        self.gas.step(s.x, s.v, s.radius)
 
     def sync(self) -> None:
         """Make `state` and the counters whole on the root rank (here they always are)."""

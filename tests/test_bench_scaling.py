@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from fluidsweep.cli import main
+from fluidsweep.scene import Scene
 
 pytestmark = pytest.mark.skipif(shutil.which("mpiexec") is None, reason="needs mpiexec")
 
@@ -17,16 +18,20 @@ def test_quick_scaling_bench(tmp_path):
     strong = pd.read_csv(tmp_path / "strong.csv")
     assert strong["ranks"].tolist() == [1, 2] and (strong["ms_per_step"] > 0).all()
     volume = pd.read_csv(tmp_path / "bytes.csv").set_index("ranks")
-    kinds = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles")
+    kinds = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles", "gas solve",
+             "gas fields")
     assert all(volume.loc[1, f"{k} B/step (max)"] == 0 for k in kinds)  # one rank sends nothing
-    steps, n = 60, 600
+    steps = 60
+    nx, ny = Scene.from_toml(next(tmp_path.glob("bed-600-*/scene.toml")))["gas"]["cells"]
+    whole = 3 * nx * ny + ny * (nx + 1) + (ny + 1) * nx  # p, eps, eps_old; u_x; u_y
     for k in (2, 3):
         row = volume.loc[k]
-        assert row["ghost refresh B/step (max)"] > 0
-        # two reductions a step: the displacement and failure flag (2 doubles), the worst overlap
-        assert row["reductions B/step (max)"] == pytest.approx(24, abs=1)
-        # each gas step every rank sends its own particles once: id, x, v, radius = 64 bytes each,
-        # plus a few hundred bytes of pickle framing per message
-        total = row["gas particles B/step (mean)"] * k * steps
-        assert total == pytest.approx(row["gas steps"] * n * 64, rel=0.03)
+        assert row["ghost refresh B/step (max)"] > 0 and row["gas particles B/step (max)"] > 0
+        # reductions received: every step the displacement and failure flag (2 doubles) and the
+        # worst overlap (1); every gas step the finite check (1) and every rank's floor hits (k);
+        # every list build every rank's work (k, the rebalance check)
+        expected = 24 * steps + 8 * (1 + k) * row["gas steps"] + 8 * k * row["rebuilds"]
+        assert row["reductions B/step (max)"] * steps == pytest.approx(expected, rel=1e-12)
+        # after each gas step every rank receives the whole grid's five fields
+        assert row["gas fields B/step (mean)"] * steps == row["gas steps"] * 8 * whole
     assert (tmp_path / "scaling.md").read_text().count("## ") == 3

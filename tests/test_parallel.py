@@ -236,9 +236,10 @@ def test_checkpoint_on_two_ranks_resumes_on_three(dry):
     assert history(tmp / "serial") == history(out)
 
 
-def test_gas_run_on_two_ranks_repeats_the_serial_run(tmp_path):
-    """A fluidised bed: the gas is stepped on every rank from the gathered particles, so the
-    pressure drop and the mixing are the serial run's exactly."""
+def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path):
+    """A fluidised bed with the gas's 13 cell rows on 3 slabs (fluidsweep/parallel/gas_phase.py):
+    the deposition and the SIMPLE step give the serial numbers, so the pressure drop and the mixing
+    are the serial run's exactly."""
     data = {
         "domain": {"width": 0.012, "height": 0.04, "thickness": T},
         "particles": {"count": 120},
@@ -248,10 +249,12 @@ def test_gas_run_on_two_ranks_repeats_the_serial_run(tmp_path):
     }
     scene = write_scene(tmp_path, "gas", data)
     serial = run(scene, tmp_path / "serial", quiet=True)
-    mpirun(2, "run", scene, "--out", tmp_path / "mpi", "--quiet")
+    mpirun(3, "run", scene, "--out", tmp_path / "mpi", "--quiet")
     assert_same_run(tmp_path / "serial", tmp_path / "mpi")
     s = summary(tmp_path / "mpi")
-    for key in ("pressure_drop_mean_pa", "pressure_drop_std_pa", "mixing_progress", "gas_steps"):
+    assert s["gas_cells"] == [4, 13]
+    for key in ("void_fraction_floor_hits", "gas_iterations_per_step", "pressure_drop_mean_pa",
+                "pressure_drop_std_pa", "mixing_progress", "gas_steps"):
         assert s[key] == serial.summary[key]
 
 

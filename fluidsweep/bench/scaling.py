@@ -32,7 +32,8 @@ import numpy as np
 
 from fluidsweep.bench.tables import markdown, write_csv
 
-KINDS = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles")
+KINDS = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles", "gas solve",
+         "gas fields")
 # A cluster network for the projection: 10 GB/s per link and 2 us per message (InfiniBand HDR
 # class); stated, not measured here.
 BANDWIDTH = 10e9
@@ -123,64 +124,89 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
         sim = ParallelSimulation(scene, state, gas, comm)
     else:
         sim = Simulation(scene, state, gas)
-    gas_seconds = [0.0]
-    if sim.gas is not None:  # the gas steps' share of the time (the gas is replicated on every rank)
-        plain_step = sim.gas.step
+    gas_seconds = [0.0, 0.0]  # in gas steps; in their global pressure solves (repeated on every rank)
+    if sim.gas is not None:
+        plain_step = sim._gas_step
 
-        def timed_step(*args):
+        def timed_step():
             t = time.perf_counter()
-            plain_step(*args)
+            plain_step()
             gas_seconds[0] += time.perf_counter() - t
 
-        sim.gas.step = timed_step
+        sim._gas_step = timed_step
+        from fluidsweep.gas import solver
+        from fluidsweep.parallel import gas_slabs
+
+        plain_solve = solver.pressure_correction
+
+        def timed_solve(*args):
+            t = time.perf_counter()
+            out = plain_solve(*args)
+            gas_seconds[1] += time.perf_counter() - t
+            return out
+
+        solver.pressure_correction = gas_slabs.pressure_correction = timed_solve
     sim.advance(warmup)
-    gas_seconds[0] = 0.0
-    comm.counting = True
-    comm.sent.clear()
+    gas_seconds[:] = [0.0, 0.0]
+    comm.received.clear()
     rebuilds = sim.rebuilds
     gas_steps = sim.gas.state.steps if sim.gas is not None and sim.gas.active else 0
     comm.max_(np.zeros(1))  # barrier
+    comm.counting = True
     t0 = time.perf_counter()
     sim.advance(steps)
+    comm.counting = False
     comm.max_(np.zeros(1))
     seconds = time.perf_counter() - t0
-    comm.counting = False
-    sent = comm.gather({kind: comm.sent.get(kind, 0) for kind in KINDS}
+    sent = comm.gather({kind: comm.received.get(kind, 0) for kind in KINDS}
                        | {"n_own": getattr(sim, "n_own", state.n)})
     if comm.root:
         result.write_text(json.dumps({"ranks": comm.size, "steps": steps, "seconds": seconds,
-                                      "gas_seconds": gas_seconds[0],
+                                      "gas_seconds": gas_seconds[0], "solve_seconds": gas_seconds[1],
+                                      "gas_iterations": sim.gas.state.iterations if sim.gas else 0,
                                       "rebuilds": sim.rebuilds - rebuilds, "n": state.n,
                                       "gas_steps": (sim.gas.state.steps if sim.gas is not None else 0)
                                       - gas_steps,
                                       "per_rank": sent, **sim.decomposition()}))
 
 
-def project(volume: dict, particle_s: float, gas_s: float, n: int, ranks: int, n_per_rank: int,
-            max_slabs: int) -> list[dict]:
-    """Time per step on `ranks` ranks from the measured bytes per rank per step (an interior
-    rank's, which does not depend on K for slabs) and the 1-rank times of the particle part and of
-    the gas steps, on the stated network (BANDWIDTH, LATENCY).
+def project(m: dict, ranks: int, n_per_rank: int, max_slabs: int, rows_max: int) -> list[dict]:
+    """Time per step on `ranks` ranks, strong (this bed) and weak (n_per_rank per rank, the bed K
+    times taller and its grid with it), from the 1-rank times of the particle part, the gas's slab
+    work and its global pressure solve, and the bytes an interior rank received per step at the
+    largest K measured (`m`), on the stated network (BANDWIDTH, LATENCY):
 
-    Strong (this bed): the particle part divides over at most `max_slabs` slabs (a slab must stay
-    wider than the ghost range); weak (n_per_rank per rank, the bed K times taller): it stays.
-    Ghost bytes per rank are the same in both. The gas is stepped whole on every rank: its time
-    stays (strong) or grows with the grid, i.e. with K (weak), and every rank receives all the
-    particles at each gas step."""
-    dem_bytes = volume["ghost refresh"] + volume["ghost lists"] + volume["migration"]
-    messages = 2 + 2 * math.log2(ranks)  # two ghost shifts; two reductions of tree depth log2 K
+    - particle part: divides over the slabs, at most `max_slabs` (a slab is at least the ghost
+      range wide); ghost, list and migration bytes per rank do not depend on K;
+    - gas slab work: divides over at most `rows_max` slabs (two cell rows each); the particles a
+      gas slab receives scale with the particles per rank;
+    - the global p' solve: every rank solves the whole system (its cost grows with the grid's
+      height), and every rank receives the whole system each SIMPLE iteration and the whole fields
+      each gas step (bytes that grow with the grid);
+    - messages per step: 2 ghost shifts and 2 reductions (tree depth log2 K) every step, and per
+      gas step K (particles) plus per SIMPLE iteration 17 halo exchanges and one gather."""
     rows = []
-    for mode, total_n, particle in (("strong", n, particle_s / min(ranks, max_slabs)),
-                                    ("weak", n_per_rank * ranks, particle_s * n_per_rank / n)):
-        gas = gas_s * total_n / n
-        gas_bytes = volume["gas particles per particle"] * total_n
+    n, k_meas = m["n"], m["ranks_measured"]
+    for mode, total_n in (("strong", n), ("weak", n_per_rank * ranks)):
+        grid = total_n / n  # the grid's size against this bed's
+        per_rank = total_n / ranks
+        if mode == "weak":
+            particle = m["particle_s"] * per_rank / n
+        else:
+            particle = m["particle_s"] / min(ranks, max_slabs)
+        slab_work = m["gas_slab_s"] * grid / min(ranks, rows_max * grid)
+        solve = m["solve_s"] * grid
+        dem_bytes = m["ghost refresh"] + m["ghost lists"] + m["migration"]
+        gas_bytes = (m["gas particles"] * per_rank / (n / k_meas)
+                     + (m["gas solve"] + m["gas fields"]) * grid)
+        per_gas_step = ranks + m["iterations"] * (17 + math.log2(ranks))
+        messages = 4 + 2 * math.log2(ranks) + per_gas_step / m["substeps"]
         comm = LATENCY * messages + (dem_bytes + gas_bytes) / BANDWIDTH
-        dem_comm = LATENCY * messages + dem_bytes / BANDWIDTH
-        ideal = (particle_s + gas_s) * total_n / n / ranks
-        rows.append({"ranks": ranks, "mode": mode, "particles": total_n,
-                     "particle ms": 1e3 * particle, "gas ms": 1e3 * gas, "comm ms": 1e3 * comm,
-                     "efficiency": ideal / (particle + gas + comm),
-                     "particle-part efficiency": particle_s * total_n / n / ranks / (particle + dem_comm)})
+        ideal = (m["particle_s"] + m["gas_slab_s"] + m["solve_s"]) * grid / ranks
+        rows.append({"ranks": ranks, "mode": mode, "particles": int(total_n),
+                     "particle ms": 1e3 * particle, "gas slab ms": 1e3 * slab_work,
+                     "p' solve ms": 1e3 * solve, "comm ms": 1e3 * comm,
+                     "efficiency": ideal / (particle + slab_work + solve + comm)})
     return rows
 
 
@@ -196,18 +222,20 @@ def main(args) -> int:
     order = []
     for r in range(args.rounds):
         order += [1, 2] if r % 2 == 0 else [2, 1]
-    times, gas = {1: [], 2: []}, {1: [], 2: []}
+    times, gas, solve = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
     for i, k in enumerate(order):
         m = measure(bed, k, steps, warmup, work / f"time-{i}-{k}.json")
         times[k].append(m["seconds"] / m["steps"])
         gas[k].append(m["gas_seconds"] / m["steps"])
+        solve[k].append(m["solve_seconds"] / m["steps"])
         print(f"round {i // 2 + 1}: {k} rank(s) {1e3 * times[k][-1]:.2f} ms/step "
               f"({1e3 * gas[k][-1]:.2f} of it in gas steps)", flush=True)
     t1, t2 = statistics.median(times[1]), statistics.median(times[2])
     d1 = statistics.median(t - g for t, g in zip(times[1], gas[1], strict=True))
     d2 = statistics.median(t - g for t, g in zip(times[2], gas[2], strict=True))
     strong = [{"ranks": k, "ms_per_step": 1e3 * t, "spread_ms": 1e3 * (max(times[k]) - min(times[k])),
-               "gas_ms_per_step": 1e3 * statistics.median(gas[k]), "speedup": t1 / t,
+               "gas_ms_per_step": 1e3 * statistics.median(gas[k]),
+               "p'_solve_ms_per_step": 1e3 * statistics.median(solve[k]), "speedup": t1 / t,
                "efficiency": t1 / (k * t), "particle_part_ms": 1e3 * d,
                "particle_part_efficiency": d1 / (k * d)}
               for k, t, d in ((1, t1, d1), (2, t2, d2))]
@@ -226,17 +254,22 @@ def main(args) -> int:
         print(f"{k} ranks: " + ", ".join(f"{kind} {row[f'{kind} B/step (max)']:.0f}" for kind in KINDS),
               flush=True)
     last = volume_rows[-1]
-    volume = {kind: last[f"{kind} B/step (max)"] for kind in KINDS}
-    volume["gas particles per particle"] = last["gas particles B/step (max)"] * last["ranks"] / n
-    max_slabs = bed_slabs(bed)
+    from fluidsweep.scene import Scene
+
+    scene = Scene.from_toml(bed / "scene.toml")
+    s1 = statistics.median(solve[1])
+    model = {kind: last[f"{kind} B/step (max)"] for kind in KINDS} | {
+        "n": n, "ranks_measured": last["ranks"], "particle_s": d1, "gas_slab_s": t1 - d1 - s1,
+        "solve_s": s1, "substeps": scene["numerics"]["gas_substeps"],
+        "iterations": json.loads((bed / "summary.json").read_text())["gas_iterations_per_step"] or 0}
     projection = [row for k in (64, 512)
-                  for row in project(volume, d1, t1 - d1, n, k, n // 2, max_slabs)]
+                  for row in project(model, k, n // 2, bed_slabs(bed), scene["gas"]["cells"][1] // 2)]
     write_csv(out / "strong.csv", strong)
     write_csv(out / "bytes.csv", volume_rows)
     write_csv(out / "projection.csv", projection)
     text = "\n\n".join([
         "## Strong scaling", markdown(strong, {k: k for k in strong[0]}),
-        "## Bytes sent per rank per step", markdown(volume_rows, {k: k for k in volume_rows[0]}),
+        "## Bytes received per rank per step", markdown(volume_rows, {k: k for k in volume_rows[0]}),
         "## Projection", markdown(projection, {k: k for k in projection[0]})]) + "\n"
     (out / "scaling.md").write_text(text)
     print(text)

@@ -51,7 +51,7 @@ class SerialComm:
     rank = 0
     size = 1
     root = True
-    sent = Counter()  # nothing is ever sent
+    received = Counter()  # nothing is ever received
 
     def max_(self, values: np.ndarray) -> np.ndarray:
         return np.array(values, dtype=float)
@@ -68,10 +68,16 @@ class SerialComm:
     def bcast(self, obj):
         return obj
 
-    def alltoall(self, objs: list) -> list:
+    def alltoall(self, objs: list, kind: str = "migration") -> list:
         return list(objs)
 
-    def shift(self, to_left, to_right, from_left, from_right) -> None:
+    def allgatherv(self, send: np.ndarray, counts: list, kind: str = "gas fields") -> np.ndarray:
+        return np.array(send, dtype=float)
+
+    def bcast_array(self, values: np.ndarray, root: int) -> np.ndarray:
+        return values
+
+    def shift(self, to_left, to_right, from_left, from_right, kind: str = "ghost refresh") -> None:
         """No neighbours: nothing arrives."""
 
     def sendrecv_neighbours(self, to_left, to_right):
@@ -82,7 +88,11 @@ class SerialComm:
 
 
 class MpiComm:
-    """K ranks in a row (slab r has neighbours r - 1 and r + 1) on an mpi4py communicator."""
+    """K ranks in a row (slab r has neighbours r - 1 and r + 1) on an mpi4py communicator.
+
+    With `counting` on (`fluidsweep bench scaling`), `received` adds up the bytes each call brings
+    to this rank, by kind: the load on its network link.
+    """
 
     def __init__(self, comm):
         from mpi4py import MPI
@@ -94,65 +104,84 @@ class MpiComm:
         self.root = self.rank == 0
         self.left = self.rank - 1 if self.rank > 0 else MPI.PROC_NULL
         self.right = self.rank + 1 if self.rank < self.size - 1 else MPI.PROC_NULL
-        self.counting = False  # `fluidsweep bench scaling` counts the bytes each call sends
-        self.sent = Counter()
+        self.counting = False
+        self.received = Counter()
 
     def _count(self, kind: str, *payload) -> None:
         if self.counting:
-            self.sent[kind] += sum(p.nbytes if isinstance(p, np.ndarray) else len(pickle.dumps(p, 5))
-                                   for p in payload)
+            self.received[kind] += sum(
+                p.nbytes if isinstance(p, np.ndarray) else len(pickle.dumps(p, 5))
+                for p in payload if p is not None)
 
     def max_(self, values: np.ndarray) -> np.ndarray:
         """Element-wise maximum over the ranks (exact: max does not round)."""
         send = np.ascontiguousarray(values, dtype=float)
         out = np.empty_like(send)
-        self._count("reductions", send)
         self.comm.Allreduce(send, out, op=self._mpi.MAX)
+        self._count("reductions", out)
         return out
 
     def sum_(self, values: np.ndarray) -> np.ndarray:
         """Element-wise sum over the ranks, added in rank order so that every rank gets the same bits."""
         send = np.ascontiguousarray(values, dtype=float)
         every = np.empty((self.size,) + send.shape)
-        self._count("reductions", send)
         self.comm.Allgather(send, every)
+        self._count("reductions", every)
         out = every[0].copy()
         for r in range(1, self.size):
             out += every[r]
         return out
 
+    def allgatherv(self, send: np.ndarray, counts: list, kind: str = "gas fields") -> np.ndarray:
+        """Float blocks of counts[r] values from each rank r, concatenated in rank order, on every rank."""
+        recv = np.empty(int(sum(counts)))
+        displs = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(int)
+        block = np.ascontiguousarray(send, dtype=float)
+        self.comm.Allgatherv(block, [recv, counts, displs, self._mpi.DOUBLE])
+        self._count(kind, recv)
+        return recv
+
+    def bcast_array(self, values: np.ndarray, root: int) -> np.ndarray:
+        """A float array from rank `root` to every rank (in place)."""
+        self.comm.Bcast(values, root=root)
+        self._count("gas solve", values)
+        return values
+
     def gather(self, obj) -> list | None:
         """Every rank's obj on rank 0 (in rank order); None on the others."""
-        self._count("output", obj)
-        return self.comm.gather(obj, root=0)
+        out = self.comm.gather(obj, root=0)
+        self._count("output", *(out or []))
+        return out
 
     def allgather(self, obj) -> list:
-        """Every rank's obj on every rank (the gas's particles)."""
-        self._count("gas particles", obj)
-        return self.comm.allgather(obj)
+        out = self.comm.allgather(obj)
+        self._count("reductions", *out)
+        return out
 
     def bcast(self, obj):
-        self._count("broadcast", obj)
-        return self.comm.bcast(obj, root=0)
+        out = self.comm.bcast(obj, root=0)
+        self._count("output", out)
+        return out
 
-    def alltoall(self, objs: list) -> list:
+    def alltoall(self, objs: list, kind: str = "migration") -> list:
         """objs[r] goes to rank r; returns what each rank sent here, in rank order."""
-        self._count("migration", *[o for r, o in enumerate(objs) if r != self.rank and o is not None])
-        return self.comm.alltoall(objs)
+        out = self.comm.alltoall(objs)
+        self._count(kind, *[o for r, o in enumerate(out) if r != self.rank])
+        return out
 
-    def shift(self, to_left, to_right, from_left, from_right) -> None:
+    def shift(self, to_left, to_right, from_left, from_right, kind: str = "ghost refresh") -> None:
         """Send float arrays to both neighbours and receive theirs in place (the per-step ghost
         refresh): to_right arrives as the right neighbour's from_left, and the other way round."""
-        self._count("ghost refresh", to_left, to_right)
         self.comm.Sendrecv(to_right, dest=self.right, recvbuf=from_left, source=self.left)
         self.comm.Sendrecv(to_left, dest=self.left, recvbuf=from_right, source=self.right)
+        self._count(kind, from_left if self.left != self._mpi.PROC_NULL else None,
+                    from_right if self.right != self._mpi.PROC_NULL else None)
 
     def sendrecv_neighbours(self, to_left, to_right):
         """Objects to both neighbours; returns (from the left, from the right), None at the ends."""
-        self._count("ghost lists", *[o for o, to in ((to_left, self.left), (to_right, self.right))
-                                     if to != self._mpi.PROC_NULL])
         from_left = self.comm.sendrecv(to_right, dest=self.right, source=self.left)
         from_right = self.comm.sendrecv(to_left, dest=self.left, source=self.right)
+        self._count("ghost lists", from_left, from_right)
         return from_left, from_right
 
     def abort(self, code: int = 1) -> None:

@@ -35,10 +35,7 @@ field, can therefore differ from the serial one only if a momentum residual lies
 round-off of the tolerance (a stopping-rule tie). On one rank (`SerialComm`) everything is the
 serial step's.
 
-`deposit` gives a slab's inputs of the step from its own particles: the void fraction and the drag
-fields on the owned rows, by scattering into a window two rows wider than the slab and adding the
-window rows beyond the slab into their owners' rows (reverse sum); equal to the serial deposition
-(`coupling.exchange`) up to the order of the additions.
+The particles' deposition onto the slabs is `parallel.gas_phase`.
 """
 
 from __future__ import annotations
@@ -49,7 +46,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from fluidsweep.coupling.mapping import node_sets, scatter, weights
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
 from fluidsweep.gas.linear import pressure_correction, residual_sums
 from fluidsweep.gas.solver import (
@@ -174,20 +170,14 @@ def _allgather_blocks(comm, send: np.ndarray, counts: list) -> list:
     """Every rank's float block (counts[r] values from rank r), in rank order, on every rank."""
     if comm.size == 1:
         return [send]
-    from mpi4py import MPI
-
-    recv = np.empty(sum(counts))
-    displs = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(int)
-    comm.comm.Allgatherv(np.ascontiguousarray(send, dtype=float), [recv, counts, displs, MPI.DOUBLE])
-    return np.split(recv, displs[1:])
+    recv = comm.allgatherv(send, counts, kind="gas solve")
+    return np.split(recv, np.cumsum(counts)[:-1])
 
 
 def _top_row(comm, layout: SlabLayout, p: np.ndarray) -> np.ndarray:
     """The top rank's top row of p, on every rank."""
     row = np.array(p[-1], dtype=float) if layout.top else np.empty(layout.nx)
-    if comm.size > 1:
-        comm.comm.Bcast(row, root=comm.size - 1)
-    return row
+    return comm.bcast_array(row, root=comm.size - 1)
 
 
 class GasSlab:
@@ -239,7 +229,7 @@ class GasSlab:
                                  + [a[first:first + 2].ravel() for a in faces])
         to_right = np.concatenate([a[last].ravel() for a in rows] + [a[last].ravel() for a in faces])
         from_left, from_right = np.empty(to_right.size), np.empty(to_left.size)
-        self.comm.shift(to_left, to_right, from_left, from_right)
+        self.comm.shift(to_left, to_right, from_left, from_right, kind="gas solve")
         if not L.bottom:
             k = 0
             for a in (*rows, *faces):
@@ -405,80 +395,3 @@ class GasSlab:
             totals = blk[:N_SCALARS - 1].copy() if r == 0 else totals + blk[:N_SCALARS - 1]
             vmax = max(vmax, blk[N_SCALARS - 1])
         return np.concatenate(c_x), np.concatenate(imb), np.concatenate(c_y), totals, float(vmax)
-
-
-DEPOSIT_HALO = 2  # rows (faces) of the deposition window beyond the slab on each side
-
-
-@njit(cache=True)
-def deposit_window(x, v, radius, k, nx, ny, dx, dy, depth, c0, f0, solid, kx, kvx, ky, kvy):
-    """The scatters of `exchange.void_fraction` (solid volume at the centres, before dividing by the
-    cell) and of `exchange.gas_coefficients` (K_f, K_f vbar_f), with the same arithmetic, into window
-    arrays whose row 0 is global cell row c0 (solid, kx, kvx) and global y face f0 (ky, kvy).
-    Returns the number of particles whose nodes fall outside the window (they are left out)."""
-    (cx0, cy0, cnx, cny), (fx0, fy0, fnx, fny), (gx0, gy0, gnx, gny) = node_sets(nx, ny, dx, dy)
-    inv = 1.0 / (dx * dy * depth)
-    missed = 0
-    for p in range(x.shape[0]):
-        i, j, wx, wy = weights(x[p, 0], x[p, 1], cx0, cy0, dx, dy, cnx, cny)
-        i2, j2, wx2, wy2 = weights(x[p, 0], x[p, 1], gx0, gy0, dx, dy, gnx, gny)
-        if j - c0 < 0 or j + 1 - c0 >= solid.shape[0] or j2 - f0 < 0 or j2 + 1 - f0 >= ky.shape[0]:
-            missed += 1
-            continue
-        scatter(solid, i, j - c0, wx, wy, 4.0 / 3.0 * math.pi * radius[p] ** 3)
-        kp = k[p] * inv
-        i, j, wx, wy = weights(x[p, 0], x[p, 1], fx0, fy0, dx, dy, fnx, fny)
-        scatter(kx, i, j - c0, wx, wy, kp)
-        scatter(kvx, i, j - c0, wx, wy, kp * v[p, 0])
-        scatter(ky, i2, j2 - f0, wx2, wy2, kp)
-        scatter(kvy, i2, j2 - f0, wx2, wy2, kp * v[p, 1])
-    return missed
-
-
-def deposit(slab: GasSlab, x, v, radius, k, floor: float):
-    """The gas's coupling fields of the slab from its owned particles (`exchange.void_fraction` and
-    `exchange.gas_coefficients` restricted to the owned rows): each rank scatters its particles into
-    a window of DEPOSIT_HALO rows beyond its slab, then the window rows of the neighbours' slabs are
-    sent to them and added to their owned rows (reverse sum: own, then from below, then from above).
-    Particles may lie up to one cell row (dy) outside the slab. k holds each particle's drag
-    coefficient K_i (`exchange.drag_coefficients`). The sums differ from the serial ones only in the
-    order of addition.
-
-    Returns (eps (n, nx) clipped at floor, number of clipped cells over all ranks, K_x, KVs_x
-    (n, nx + 1), K_y, KVs_y (owned faces, nx)), the arguments of `GasSlab.step`."""
-    grid, L, comm = slab.grid, slab.layout, slab.comm
-    nx, ny, h = grid.nx, grid.ny, DEPOSIT_HALO
-    below, above = (0 if L.bottom else h), (0 if L.top else h)
-    c0 = L.a - below
-    rows = L.n + below + above  # window cell rows; window y faces: rows + top
-    solid, kx, kvx = np.zeros((rows, nx)), np.zeros((rows, nx + 1)), np.zeros((rows, nx + 1))
-    ky, kvy = np.zeros((rows + L.top, nx)), np.zeros((rows + L.top, nx))
-    missed = deposit_window(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(v, dtype=float),
-                            np.ascontiguousarray(radius, dtype=float), np.ascontiguousarray(k, dtype=float),
-                            nx, ny, grid.dx, grid.dy, grid.depth, c0, c0, solid, kx, kvx, ky, kvy)
-    fields = (solid, kx, kvx, ky, kvy)
-    own = [f[below:below + L.n + (L.top if f.shape[0] > rows else 0)].copy() for f in fields]
-    if comm.size > 1:
-        to_left = np.concatenate([f[:below].ravel() for f in fields]) if below else np.zeros(0)
-        to_right = np.concatenate([f[below + L.n:below + L.n + above].ravel() for f in fields]) \
-            if above else np.zeros(0)
-        width = sum(f.shape[1] for f in fields) * h
-        from_left, from_right = np.zeros(0 if L.bottom else width), np.zeros(0 if L.top else width)
-        comm.shift(to_left, to_right, from_left, from_right)
-        for part in (from_left, from_right):
-            if part.size:
-                k0 = 0
-                for f, o in zip(fields, own, strict=True):
-                    block = part[k0:k0 + h * f.shape[1]].reshape(h, f.shape[1])
-                    k0 += h * f.shape[1]
-                    if part is from_left:
-                        o[:h] += block
-                    else:
-                        o[L.n - h:L.n] += block
-    eps = 1.0 - own[0] / grid.cell_volume
-    clipped = eps < floor
-    eps[clipped] = floor
-    missed, hits = (int(t) for t in comm.sum_(np.array([missed, np.count_nonzero(clipped)])))
-    if missed:
-        raise ValueError(f"{missed} particles lie more than one cell row outside their gas slab")
-    return eps, hits, own[1], own[2], own[3], own[4]

@@ -17,8 +17,8 @@ the velocity-Verlet step (engine/integrate):
 
 The pair list is sorted by global pair key, so every particle's force is summed in the same order
 as on one rank: a run on K ranks repeats the serial run bit for bit (tests/test_parallel.py).
-The gas grid is small next to the particles (thousands of cells): every rank holds it whole and
-steps it identically, from the particles gathered in id order at each gas step.
+The gas's cell rows are split over the ranks too (`gas_phase`, `gas_slabs`), with the serial
+numbers.
 """
 
 from __future__ import annotations
@@ -249,14 +249,20 @@ class ParallelSimulation(Simulation):
 
     # -- whole-run views -------------------------------------------------------------------------
 
-    def _gas_particles(self):
-        """All particles' x, v and radius in id order, on every rank (the gas is replicated)."""
-        no = self.n_own
-        parts = self.comm.allgather((self.all["ids"][:no], self.all["x"][:no], self.all["v"][:no],
-                                     self.all["radius"][:no]))
-        ids = np.concatenate([p[0] for p in parts])
-        order = np.argsort(ids)
-        return tuple(np.ascontiguousarray(np.concatenate([p[k] for p in parts])[order]) for k in (1, 2, 3))
+    def _make_gas(self, scene):
+        from fluidsweep.parallel.gas_phase import SlabGasPhase
+
+        return SlabGasPhase(scene, self.dt, self.comm)
+
+    def _owned(self):
+        no, a = self.n_own, self.all
+        return a["ids"][:no], a["x"][:no], a["v"][:no], a["radius"][:no]
+
+    def _gas_start(self) -> None:
+        self.gas.start_slabs(*self._owned())
+
+    def _gas_step(self) -> None:
+        self.gas.step_slabs(*self._owned())
 
     def decomposition(self) -> dict:
         return {"slab_axis": "xy"[self.slabs.axis], "slab_bounds_m": self.slabs.bounds.tolist(),

@@ -1,0 +1,87 @@
+"""The gas's SIMPLE step on slabs of cell rows (fluidsweep/parallel/gas_slabs.py, issue 5) against the
+serial `solver.step`, on 1 rank in this process (`SerialComm`, the path `mpiexec -n 1` takes too)
+and on K = 2..4 ranks under mpiexec (oversubscribed on two cores) through tests/mpi_gas_case.py.
+
+Bounds asserted (the module docstring's contract): p, u_x, u_y, the SIMPLE iteration counts and the
+mass residuals are bit-identical to the serial step's on any K (every field-changing operation is the
+serial one on the same operands; the global sums that enter the fields are taken on gathered
+whole-grid arrays); the momentum residuals are sums of per-rank partial sums, so they may differ in
+the last bits: relative difference at most 1e-12 (recursive summation of n <= 480 positive terms
+per component in another grouping errs by at most n u = 5e-14 of the sum, u = 1.1e-16, and the
+residual is a ratio of two such sums); measured 2e-15. Every halo entry equals the owner's value.
+
+The deposition onto the slabs is tested in the coupled runs of tests/test_parallel.py.
+"""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+import mpi_gas_case as cases  # noqa: E402
+
+from fluidsweep.gas.grid import GasState, Grid  # noqa: E402
+from fluidsweep.parallel.comm import SerialComm  # noqa: E402
+from fluidsweep.parallel.gas_slabs import GasSlab, SlabLayout  # noqa: E402
+
+MPIEXEC = shutil.which("mpiexec")
+SCRIPT = Path(__file__).parent / "mpi_gas_case.py"
+
+
+@pytest.fixture(scope="module")
+def serial():
+    return {name: cases.run_serial(make()) for name, make in cases.CASES.items()}
+
+
+def assert_same_as_serial(res: dict, ref: dict, label: str):
+    for name in ("p", "ux", "uy", "iterations"):
+        np.testing.assert_array_equal(res[name], ref[name], err_msg=f"{label}: {name}")
+    hist, ref_hist = res["history"], ref["history"]
+    np.testing.assert_array_equal(hist[:, 0], ref_hist[:, 0], err_msg=f"{label}: mass residuals")
+    np.testing.assert_allclose(hist[:, 1:], ref_hist[:, 1:], rtol=1e-12, atol=0, err_msg=f"{label}: momentum")
+
+
+def test_one_slab_is_the_serial_step(serial):
+    for name, make in cases.CASES.items():
+        case = make()
+        res = cases.run_slabs(case, SerialComm(), [0, case["grid"].ny])
+        assert_same_as_serial(res, serial[name], name)
+        assert res["halo_mismatches"] == 0
+
+
+@pytest.mark.skipif(MPIEXEC is None, reason="needs mpiexec (pip install mpich mpi4py)")
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_k_ranks_give_the_serial_step(serial, tmp_path, k):
+    out = tmp_path / f"gas{k}"
+    cmd = [MPIEXEC, "-n", str(k), sys.executable, str(SCRIPT), str(out)]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    except subprocess.TimeoutExpired as exc:
+        pytest.fail(f"{' '.join(cmd)} ran past 120 s; stderr:\n{(exc.stderr or b'')[-4000:]}")
+    if proc.returncode != 0:
+        pytest.fail(f"{' '.join(cmd)} exited {proc.returncode}; stderr:\n{proc.stderr[-6000:]}")
+    data = np.load(out.with_suffix(".npz"))
+    assert int(data["ranks"]) == k
+    for name in cases.CASES:
+        res = {key.split("/", 1)[1]: data[key] for key in data.files if key.startswith(f"{name}/")}
+        assert len(res["bounds"]) == k + 1
+        assert_same_as_serial(res, serial[name], f"{name} on {k} ranks")
+        assert int(res["halo_mismatches"]) == 0
+
+
+def test_layout_of_the_slabs():
+    grid = Grid(4, 10, 0.01, 0.02, 0.001)
+    layout = SlabLayout.of(grid, [0, 3, 7, 10], 1, 3)
+    assert (layout.off, layout.m, layout.rows, layout.faces) == (2, 6, slice(1, 5), slice(1, 5))
+    top = SlabLayout.of(grid, [0, 3, 7, 10], 2, 3)
+    assert (top.off, top.m, top.faces) == (6, 4, slice(1, 5))  # faces 7..10, the outlet included
+    for bounds in ([0, 1, 10], [0, 5, 9], [0, 10]):
+        with pytest.raises(ValueError):
+            SlabLayout.of(grid, bounds, 0, 2)
+    with pytest.raises(ValueError, match="void fractions"):
+        GasSlab.from_state(grid, GasState.new(grid), SerialComm(), [0, 10]).step(
+            1e-3, cases.channel()["props"], np.full((10, 4), 1.5))
