@@ -134,10 +134,9 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
             gas_seconds[0] += time.perf_counter() - t
 
         sim._gas_step = timed_step
-        from fluidsweep.gas import solver
-        from fluidsweep.parallel import gas_slabs
+        from fluidsweep.gas.linear import PressureSolver
 
-        plain_solve = solver.pressure_correction
+        plain_solve = PressureSolver.solve
 
         def timed_solve(*args):
             t = time.perf_counter()
@@ -145,7 +144,7 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
             gas_seconds[1] += time.perf_counter() - t
             return out
 
-        solver.pressure_correction = gas_slabs.pressure_correction = timed_solve
+        PressureSolver.solve = timed_solve
     sim.advance(warmup)
     gas_seconds[:] = [0.0, 0.0]
     comm.received.clear()

@@ -3,10 +3,12 @@
 - Momentum (eq 3-9 for u_x and u_y): red-black Gauss-Seidel sweeps. The thesis uses lexicographic
   Gauss-Seidel; red-black ordering updates each colour from the other colour only, so a sweep gives
   the same numbers however the grid is later split into slabs (issue 5), at the same cost.
-- Pressure correction (eq 3-30): a global direct solve, banded Cholesky in numba (about
-  nx^3 ny / 2 multiply-adds, linear in the height of the column, where Gauss-Seidel needs O(ny^2)
-  sweeps; no BLAS threads, which oversubscribe a shared machine badly). Its answer is independent of
-  any decomposition; on several ranks the face coefficients and b' are gathered for it. The
+- Pressure correction (eq 3-30): a global solve, banded Cholesky in numba (about nx^3 ny / 2
+  multiply-adds, linear in the height of the column, where Gauss-Seidel needs O(ny^2) sweeps; no
+  BLAS threads, which oversubscribe a shared machine badly), its factor reused by preconditioned
+  conjugate gradients for the later SIMPLE iterations of a gas step (`PressureSolver`). Its answer
+  is independent of any decomposition; on several ranks the face coefficients and b' are gathered
+  for it. The
   p' system has only Neumann boundaries (every boundary velocity is prescribed), so it is singular
   with the constants as null space; the last cell is removed (p' = 0 there). The rows sum to zero
   and the boundary fluxes satisfy the global mass balance, so the dropped equation is the sum of
@@ -63,18 +65,19 @@ def residual_sums(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1):
 
 
 @njit(cache=True, error_model="numpy")
-def pressure_correction(c_x, c_y, rhs):
-    """Solve the p' equation (eq 3-30) on an (ny, nx) grid by banded Cholesky factorisation.
+def pressure_matrix(c_x, c_y):
+    """The p' equation's matrix (eq 3-30) in lower band storage, lb[k, t] = A[k + t, k].
 
     c_x (ny, nx+1) and c_y (ny+1, nx) are the face coefficients rho eps A d of eqs 3-31 to 3-34 (zero
-    on boundary faces), rhs (ny, nx) is b' of eq 3-36. Cells are numbered k = j nx + i, so the matrix
-    is symmetric with half-bandwidth nx (the narrow direction of a bed). The last cell is removed
-    (p' = 0 there), which leaves a symmetric positive definite matrix. Returns p' (ny, nx).
+    on boundary faces). Cells are numbered k = j nx + i, so the matrix is symmetric with
+    half-bandwidth nx (the narrow direction of a bed). The last cell is removed (p' = 0 there),
+    which leaves a symmetric positive definite matrix of n = nx ny - 1 unknowns.
     """
-    ny, nx = rhs.shape
-    n = nx * ny - 1  # unknowns: every cell but the last
+    ny = c_x.shape[0]
+    nx = c_y.shape[1]
+    n = nx * ny - 1
     bw = nx
-    lb = np.zeros((n, bw + 1))  # lb[k, t] = A[k + t, k], then L[k + t, k] (column storage)
+    lb = np.zeros((n, bw + 1))
     for k in range(n):
         j, i = k // nx, k % nx
         lb[k, 0] = c_x[j, i] + c_x[j, i + 1] + c_y[j, i] + c_y[j + 1, i]
@@ -82,6 +85,16 @@ def pressure_correction(c_x, c_y, rhs):
             lb[k, 1] = -c_x[j, i + 1]
         if k + nx < n:
             lb[k, bw] = -c_y[j + 1, i]
+    return lb
+
+
+@njit(cache=True, error_model="numpy")
+def band_cholesky(lb):
+    """The Cholesky factor L of a band matrix in lower band storage, in the same storage (a copy):
+    about n bw^2 / 2 multiply-adds."""
+    lb = lb.copy()
+    n, w = lb.shape
+    bw = w - 1
     for k in range(n):  # right-looking: each column updates the band below it
         d = np.sqrt(lb[k, 0])
         lb[k, 0] = d
@@ -93,16 +106,101 @@ def pressure_correction(c_x, c_y, rhs):
             if l2 != 0.0:
                 for t1 in range(t2, m + 1):
                     lb[k + t2, t1 - t2] -= lb[k, t1] * l2
-    x = np.zeros(n + 1)
-    for k in range(n):
-        x[k] = rhs[k // nx, k % nx]
+    return lb
+
+
+@njit(cache=True, error_model="numpy")
+def band_solve(factor, b):
+    """x with L L^T x = b for the factor of `band_cholesky`: 2 n bw multiply-adds."""
+    n, w = factor.shape
+    bw = w - 1
+    x = b.copy()
     for k in range(n):  # L y = b
-        x[k] /= lb[k, 0]
+        x[k] /= factor[k, 0]
         for t in range(1, min(bw, n - 1 - k) + 1):
-            x[k + t] -= lb[k, t] * x[k]
+            x[k + t] -= factor[k, t] * x[k]
     for k in range(n - 1, -1, -1):  # L^T x = y
         s = x[k]
         for t in range(1, min(bw, n - 1 - k) + 1):
-            s -= lb[k, t] * x[k + t]
-        x[k] = s / lb[k, 0]
-    return x.reshape(ny, nx)
+            s -= factor[k, t] * x[k + t]
+        x[k] = s / factor[k, 0]
+    return x
+
+
+@njit(cache=True, error_model="numpy")
+def band_multiply(lb, x):
+    """A x for the p' matrix of `pressure_matrix` (symmetric; only its diagonals 0, 1 and bw are
+    non-zero: the five-point stencil)."""
+    n, w = lb.shape
+    bw = w - 1
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = lb[k, 0] * x[k]
+    for k in range(n - 1):
+        a = lb[k, 1]
+        y[k + 1] += a * x[k]
+        y[k] += a * x[k + 1]
+    for k in range(n - bw):
+        a = lb[k, bw]
+        y[k + bw] += a * x[k]
+        y[k] += a * x[k + bw]
+    return y
+
+
+@njit(cache=True, error_model="numpy")
+def preconditioned_cg(lb, factor, b, rtol, max_iter):
+    """Conjugate gradients on A x = b from x = 0, preconditioned by a Cholesky factor of a nearby
+    matrix; stops when |r| <= rtol |b| (2-norms). Returns (x, iterations, converged)."""
+    n = b.shape[0]
+    x = np.zeros(n)
+    r = b.copy()
+    limit = rtol * np.sqrt(np.dot(b, b))
+    if np.sqrt(np.dot(r, r)) <= limit:
+        return x, 0, True
+    z = band_solve(factor, r)
+    d = z.copy()
+    rz = np.dot(r, z)
+    for it in range(1, max_iter + 1):
+        q = band_multiply(lb, d)
+        alpha = rz / np.dot(d, q)
+        x += alpha * d
+        r -= alpha * q
+        if np.sqrt(np.dot(r, r)) <= limit:
+            return x, it, True
+        z = band_solve(factor, r)
+        rz_new = np.dot(r, z)
+        d = z + (rz_new / rz) * d
+        rz = rz_new
+    return x, max_iter, False
+
+
+class PressureSolver:
+    """The p' solves of one gas step (eq 3-30). The first factorises the matrix (banded Cholesky)
+    and solves directly; the matrix then changes only a little from one SIMPLE iteration to the
+    next, so later solves run conjugate gradients preconditioned with that factor, to |r| <=
+    RTOL |b'| (a few band solves instead of a factorisation, which costs bw / 4 of them), and
+    factorise afresh when CG needs more than MAX_CG iterations. Deterministic: the same sequence of
+    systems gives the same bits, so the serial step and the slab step (`parallel.gas_slabs`) agree.
+    """
+
+    RTOL = 1e-10
+    MAX_CG = 8
+
+    def __init__(self):
+        self.factor = None
+        self.factorisations = 0
+        self.cg_iterations = 0
+
+    def solve(self, c_x, c_y, rhs):
+        """p' (ny, nx) for the face coefficients c_x, c_y and b' = rhs (ny, nx); p' = 0 in the last cell."""
+        ny, nx = rhs.shape
+        lb = pressure_matrix(c_x, c_y)
+        b = np.ascontiguousarray(rhs).ravel()[:-1].copy()
+        if self.factor is not None:
+            x, its, ok = preconditioned_cg(lb, self.factor, b, self.RTOL, self.MAX_CG)
+            self.cg_iterations += its
+            if ok:
+                return np.append(x, 0.0).reshape(ny, nx)
+        self.factor = band_cholesky(lb)
+        self.factorisations += 1
+        return np.append(band_solve(self.factor, b), 0.0).reshape(ny, nx)

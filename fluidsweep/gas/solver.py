@@ -24,7 +24,8 @@ Discretisation (finite volumes on the staggered grid of `grid.py`, cell volume V
   (semi-implicit, PHYSICS.md 7); gravity -eps_f rho g V on u_y.
 - SIMPLE (eqs 3-17 to 3-36) with momentum under-relaxation alpha_u (d = eps_f A alpha_u / a_P) and
   pressure under-relaxation alpha_p (p += alpha_p p'); velocities take the full correction, so after
-  every iteration each cell's mass balance holds to the precision of the direct p' solve.
+  every iteration each cell's mass balance holds to the precision of the p' solve (a direct solve,
+  then CG to 1e-10 of b' preconditioned with its factor: `linear.PressureSolver`).
 - Stopping rule: stop after the iteration in which all three normalised residuals are below `tol`
   (or at `max_iter`, reported as not converged). Mass: sum over cells of |mass imbalance of u*|
   divided by the largest of the inflow, the summed |rate of change of gas mass| of the cells and
@@ -48,7 +49,7 @@ import numpy as np
 from numba import njit
 
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
-from fluidsweep.gas.linear import pressure_correction, rb_gauss_seidel, residual_sums
+from fluidsweep.gas.linear import PressureSolver, rb_gauss_seidel, residual_sums
 
 
 class GasNotConverged(RuntimeError):
@@ -253,6 +254,7 @@ def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_
     flux_ref = rho * max(abs(inflow), float(np.sum(np.abs(eps - eps_old))) * vol * inv_dt, 1e-300)
 
     alpha_u, alpha_p = controls.alpha_u, controls.alpha_p
+    pressure = PressureSolver()
     history = []
     converged = False
     for it in range(1, controls.max_iter + 1):
@@ -287,7 +289,7 @@ def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_
         r_mass = float(np.sum(np.abs(imbalance))) / flux_scale
         r_x, r_y = res_x / scale, res_y / scale
         history.append((r_mass, r_x, r_y))
-        p_corr = pressure_correction(rho * ex * ax * d_x, rho * ey * ay * d_y, -imbalance)
+        p_corr = pressure.solve(rho * ex * ax * d_x, rho * ey * ay * d_y, -imbalance)
         if not (all(map(math.isfinite, (r_mass, r_x, r_y))) and np.all(np.isfinite(p_corr))):
             raise GasDiverged(f"gas fields not finite at SIMPLE iteration {it} of step {state.steps + 1}")
         ux[:, 1:-1] += d_x[:, 1:-1] * (p_corr[:, :-1] - p_corr[:, 1:])

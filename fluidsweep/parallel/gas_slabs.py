@@ -18,7 +18,7 @@ row (face) at most into the halo. The step is `solver.step` with, in order:
 - the outlet correction uy[ny] on the top rank (its sums lie within its top row);
 - one gather per SIMPLE iteration of the p' face coefficients and b' of the owned rows, the partial
   momentum residual sums and max |eps_f u_y| (every rank gets every rank's block): every rank
-  then solves the whole p' system with `linear.pressure_correction` (a global direct solve, so the
+  then solves the whole p' system with `linear.PressureSolver` (a global solve, so the
   answer cannot depend on K) and updates its owned and halo p; u_x, u_y take the correction and
   their halos are refreshed;
 - the pressure reference p -= mean(p[ny-1]): every rank carries a copy of the top row of p, updated
@@ -47,7 +47,7 @@ import numpy as np
 from numba import njit
 
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
-from fluidsweep.gas.linear import pressure_correction, residual_sums
+from fluidsweep.gas.linear import PressureSolver, residual_sums
 from fluidsweep.gas.solver import (
     GasDiverged,
     GasNotConverged,
@@ -308,6 +308,7 @@ class GasSlab:
         alpha_u, alpha_p = controls.alpha_u, controls.alpha_p
         history = []
         converged = False
+        pressure = PressureSolver()  # as in solver.step: the same systems give the same bits
         for it in range(1, controls.max_iter + 1):
             fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
             cx = ux_coefficients(ux_old, fx, fy, eps_l, ex_old, kx, kvx, mu, rho * inv_dt, dx, dy, depth)
@@ -347,7 +348,7 @@ class GasSlab:
             r_mass = float(np.sum(np.abs(imb))) / flux_scale
             r_x, r_y = res_x / scale, res_y / scale
             history.append((r_mass, r_x, r_y))
-            p_corr = pressure_correction(c_x, c_y, -imb)
+            p_corr = pressure.solve(c_x, c_y, -imb)
             if not (all(map(math.isfinite, (r_mass, r_x, r_y))) and np.all(np.isfinite(p_corr))):
                 raise GasDiverged(f"gas fields not finite at SIMPLE iteration {it} of step {self.steps + 1}")
             pc = p_corr[L.off:L.off + m]
