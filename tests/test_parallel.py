@@ -246,7 +246,7 @@ def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path):
         "gas": {"inlet_velocity": 1.5, "startup_time": 0.005},
         "numerics": {"stiffness_scale": 1e-3, "gas_substeps": 10},
         "run": {"settle_time": 0.01, "duration": 0.03, "output_interval": 0.002},
-        "parallel": {"slab_axis": "y"},  # the gas slabs then follow the DEM slabs' faces
+        "parallel": {"slab_axis": "y"},
     }
     scene = write_scene(tmp_path, "gas", data)
     serial = run(scene, tmp_path / "serial", quiet=True)

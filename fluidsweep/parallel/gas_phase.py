@@ -30,23 +30,15 @@ from fluidsweep.parallel.slabs import DecompositionError
 MIN_ROWS = 2  # cell rows per gas slab, at least
 
 
-def row_bounds(ny: int, ranks: int, faces: np.ndarray | None = None) -> np.ndarray:
-    """Cell rows split over the ranks, at least MIN_ROWS each: at the rows nearest the DEM slab
-    faces (heights `faces`, m over the row height) when given, so that most particles deposit on
-    their own rank, else evenly."""
+def row_bounds(ny: int, ranks: int) -> np.ndarray:
+    """Cell rows split evenly over the ranks, at least MIN_ROWS each. (Rows following the DEM slab
+    faces, so that most particles deposit on their own rank, measured 4 % slower on the 20000-sphere
+    bed of `bench scaling`: the gas's slab work then sits mostly on the freeboard's rank.)"""
     if ny < MIN_ROWS * ranks:
         raise DecompositionError(
             f"the gas grid has {ny} cell rows, too few for {ranks} ranks of at least {MIN_ROWS} rows "
             f"each; use at most {ny // MIN_ROWS} ranks or more rows in gas.cells")
-    if faces is None:
-        return np.round(np.linspace(0, ny, ranks + 1)).astype(int)
-    bounds = np.round(faces).astype(int)
-    bounds[0], bounds[-1] = 0, ny
-    for r in range(1, ranks):  # room for the slabs below, then for those above
-        bounds[r] = max(bounds[r], bounds[r - 1] + MIN_ROWS)
-    for r in range(ranks - 1, 0, -1):
-        bounds[r] = min(bounds[r], bounds[r + 1] - MIN_ROWS)
-    return bounds
+    return np.round(np.linspace(0, ny, ranks + 1)).astype(int)
 
 
 class SlabGasPhase(GasPhase):
@@ -58,13 +50,6 @@ class SlabGasPhase(GasPhase):
         self.bounds = row_bounds(self.grid.ny, comm.size)
         self.layout = SlabLayout.of(self.grid, self.bounds, comm.rank, comm.size)
         self.slab: GasSlab | None = None
-
-    def align(self, faces_m: np.ndarray) -> None:
-        """Put the gas slabs' faces at the rows nearest these heights (the DEM slabs' faces)."""
-        self.bounds = row_bounds(self.grid.ny, self.comm.size, np.asarray(faces_m) / self.grid.dy)
-        self.layout = SlabLayout.of(self.grid, self.bounds, self.comm.rank, self.comm.size)
-        if self.slab is not None:
-            self.slab = GasSlab.from_state(self.grid, self.state, self.comm, self.bounds)
 
     def restore(self, state: GasState) -> None:
         super().restore(state)

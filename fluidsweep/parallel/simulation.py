@@ -58,8 +58,6 @@ class ParallelSimulation(Simulation):
         work = 1.0 + 0.5 * np.bincount(state.pairs.ravel(), minlength=state.n)
         self.slabs = decompose(state.x, work, self.box, comm.size, self.ghost_range,
                                self.options["slab_axis"], self.options["balance"])
-        if self.gas is not None and self.slabs.axis == 1:
-            self.gas.align(self.slabs.bounds)
         self.rebalances = 0
         self._local_counts = np.zeros(3)  # contacts (latest), bridges formed, ruptured here
         mine = self.slabs.owner(state.x[:, self.slabs.axis]) == comm.rank
