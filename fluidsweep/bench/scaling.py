@@ -202,10 +202,12 @@ def project(m: dict, ranks: int, n_per_rank: int, max_slabs: int, rows_max: int)
         messages = 4 + 2 * math.log2(ranks) + per_gas_step / m["substeps"]
         comm = LATENCY * messages + (dem_bytes + gas_bytes) / BANDWIDTH
         ideal = (m["particle_s"] + m["gas_slab_s"] + m["solve_s"]) * grid / ranks
+        dem_comm = LATENCY * (4 + 2 * math.log2(ranks)) + dem_bytes / BANDWIDTH
         rows.append({"ranks": ranks, "mode": mode, "particles": int(total_n),
                      "particle ms": 1e3 * particle, "gas slab ms": 1e3 * slab_work,
                      "p' solve ms": 1e3 * solve, "comm ms": 1e3 * comm,
-                     "efficiency": ideal / (particle + slab_work + solve + comm)})
+                     "efficiency": ideal / (particle + slab_work + solve + comm),
+                     "DEM-only efficiency": m["particle_s"] * grid / ranks / (particle + dem_comm)})
     return rows
 
 
