@@ -40,8 +40,12 @@ def _cmd_run(args) -> int:
     comm = world()
     try:
         return _run_on(args, comm)
-    except (SceneError, KeyboardInterrupt):
-        raise  # every rank reads the same scene, so all of them stop here together
+    except SceneError as exc:  # every rank reads the same scene, so all of them stop here together
+        if comm.root:
+            print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        raise
     except Exception as exc:  # possibly on this rank alone: stop the others too
         fail_all(comm, exc)
         raise

@@ -325,3 +325,16 @@ def test_a_study_runs_its_cases_on_two_ranks_each(tmp_path):
     assert summary(case_dir)["status"] == "ok" and summary(case_dir)["ranks"] == 2
     run(case.scene, tmp_path / "serial", quiet=True)
     assert_same_run(tmp_path / "serial", case_dir)
+
+
+def test_too_many_ranks_for_the_gas_rows_is_bad_input(tmp_path):
+    """Each gas slab needs 2 cell rows: 5 rows on 3 ranks is refused, exit status 2, one message."""
+    data = {
+        "domain": {"width": 0.01, "height": 0.05, "thickness": T},
+        "particles": {"count": 20},
+        "gas": {"inlet_velocity": 0.5, "cells": [2, 5]},
+        "run": {"duration": 0.001},
+    }
+    proc = mpirun(3, "run", write_scene(tmp_path, "rows", data), "--out", tmp_path / "mpi", "--quiet",
+                  expect=2)
+    assert proc.stderr.count("too few for 3 ranks") == 1 and "use at most 2 ranks" in proc.stderr

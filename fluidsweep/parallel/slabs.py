@@ -13,12 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fluidsweep.scene import SceneError
+
 AXES = {"x": 0, "y": 1}
 MAX_BINS = 4096
 
 
-class DecompositionError(ValueError):
-    """The box cannot be cut into that many slabs."""
+class DecompositionError(SceneError):
+    """The box (or the gas grid) cannot be cut into that many slabs: bad input, exit status 2."""
 
 
 @dataclass(frozen=True)
