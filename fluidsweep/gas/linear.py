@@ -24,21 +24,28 @@ def rb_gauss_seidel(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1, sweeps):
     """Red-black Gauss-Seidel sweeps of a_p u_P = a_e u_E + a_w u_W + a_n u_N + a_s u_S + b over the
     unknowns u[j0:j1, i0:i1]; values of u outside that block are fixed boundary values, and a
     neighbour outside the array must have a zero coefficient."""
-    m, n = u.shape
     for _ in range(sweeps):
         for colour in range(2):
-            for j in range(j0, j1):
-                for i in range(i0 + ((colour + j + i0) & 1), i1, 2):
-                    acc = b[j, i]
-                    if i + 1 < n:
-                        acc += a_e[j, i] * u[j, i + 1]
-                    if i > 0:
-                        acc += a_w[j, i] * u[j, i - 1]
-                    if j + 1 < m:
-                        acc += a_n[j, i] * u[j + 1, i]
-                    if j > 0:
-                        acc += a_s[j, i] * u[j - 1, i]
-                    u[j, i] = acc / a_p[j, i]
+            rb_half_sweep(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1, colour)
+
+
+@njit(cache=True, error_model="numpy")
+def rb_half_sweep(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1, colour):
+    """One colour of `rb_gauss_seidel`: the points with i = colour + j mod 2 (j counted in the
+    caller's frame), so that a slab's halo refresh can go between the colours (parallel.gas_slabs)."""
+    m, n = u.shape
+    for j in range(j0, j1):
+        for i in range(i0 + ((colour + j + i0) & 1), i1, 2):
+            acc = b[j, i]
+            if i + 1 < n:
+                acc += a_e[j, i] * u[j, i + 1]
+            if i > 0:
+                acc += a_w[j, i] * u[j, i - 1]
+            if j + 1 < m:
+                acc += a_n[j, i] * u[j + 1, i]
+            if j > 0:
+                acc += a_s[j, i] * u[j - 1, i]
+            u[j, i] = acc / a_p[j, i]
 
 
 @njit(cache=True, error_model="numpy")

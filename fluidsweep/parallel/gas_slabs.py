@@ -44,10 +44,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
-from fluidsweep.gas.linear import PressureSolver, residual_sums
+from fluidsweep.gas.linear import PressureSolver, rb_half_sweep, residual_sums
 from fluidsweep.gas.solver import (
     GasDiverged,
     GasNotConverged,
@@ -62,25 +61,6 @@ from fluidsweep.gas.solver import (
 )
 
 N_SCALARS = 5  # per-rank scalars in the per-iteration gather: res_x, scale_x, res_y, scale_y, max|eps_f u_y|
-
-
-@njit(cache=True, error_model="numpy")
-def rb_half_sweep(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1, colour):
-    """One colour of `linear.rb_gauss_seidel` (the points with i = colour + j mod 2, j counted in the
-    caller's frame), with the same arithmetic, so that a halo refresh can go between the colours."""
-    m, n = u.shape
-    for j in range(j0, j1):
-        for i in range(i0 + ((colour + j + i0) & 1), i1, 2):
-            acc = b[j, i]
-            if i + 1 < n:
-                acc += a_e[j, i] * u[j, i + 1]
-            if i > 0:
-                acc += a_w[j, i] * u[j, i - 1]
-            if j + 1 < m:
-                acc += a_n[j, i] * u[j + 1, i]
-            if j > 0:
-                acc += a_s[j, i] * u[j - 1, i]
-            u[j, i] = acc / a_p[j, i]
 
 
 @dataclass(frozen=True)
