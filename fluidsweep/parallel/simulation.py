@@ -23,29 +23,27 @@ numbers.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
+from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.neighbors import build_pairs, carry_table, history_table, pair_keys
 from fluidsweep.dem.state import DemState
-from fluidsweep.engine import OVERLAP_LIMIT, RunFailed, Simulation
+from fluidsweep.engine import OVERLAP_LIMIT, RunFailed, Simulation, initial_state
 from fluidsweep.parallel.slabs import bins, decompose, place_faces, slab_work, work_histogram
+from fluidsweep.scene import SCHEMA
 
 # Per-particle arrays that travel with a particle when it migrates; ghosts carry GHOST_FIELDS.
 OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq")
 GHOST_FIELDS = ("ids", "x", "v", "w", "radius", "mass")
-DEFAULTS = {"slab_axis": "auto", "balance": "work", "rebalance_threshold": 1.2}
+DEFAULTS = {key: spec[1] for key, spec in SCHEMA["parallel"].items()}  # [parallel] is optional
 
 
 class ParallelSimulation(Simulation):
     """A Simulation whose particles are split over the ranks of `comm` (more than one)."""
 
     def __init__(self, scene, state: DemState | None, gas_state, comm):
-        from fluidsweep.engine import initial_state
-
         self.comm = comm
         self.root = comm.root
         self.ranks = comm.size
@@ -54,9 +52,8 @@ class ParallelSimulation(Simulation):
         self.options = {**DEFAULTS, **(scene.get("parallel") or {})}
         r_max = float(state.radius.max()) if state.n else scene["particles"]["radius"]
         self.ghost_range = 2.0 * r_max + self.reach
-        self.box = self.hi.copy()
         work = 1.0 + 0.5 * np.bincount(state.pairs.ravel(), minlength=state.n)
-        self.slabs = decompose(state.x, work, self.box, comm.size, self.ghost_range,
+        self.slabs = decompose(state.x, work, self.hi, comm.size, self.ghost_range,
                                self.options["slab_axis"], self.options["balance"])
         self.rebalances = 0
         self._local_counts = np.zeros(3)  # contacts (latest), bridges formed, ruptured here
@@ -166,7 +163,7 @@ class ParallelSimulation(Simulation):
         if current <= self.options["rebalance_threshold"]:
             return
         axis = self.slabs.axis
-        edges = bins(self.box[axis], self.ghost_range)
+        edges = bins(self.hi[axis], self.ghost_range)
         coord = self.all["x"][:no, axis]
         hist = self.comm.sum_(work_histogram(coord, work, edges))
         bounds = place_faces(hist, edges, self.comm.size, self.ghost_range)
@@ -183,7 +180,7 @@ class ParallelSimulation(Simulation):
         worst, _, contacts, formed, _ = integrate.compute_forces(
             a["x"], a["v"], a["w"], self.f, self.tq, a["radius"], a["mass"], self.wall_hist, self.pairs,
             self.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp,
-            self.gas.off_fields() if self.gas else _off(), np.zeros(0), self.dt, no)
+            GasPhase.off_fields(), np.zeros(0), self.dt, no)
         self._local_counts[:] = contacts, formed, 0
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -201,7 +198,7 @@ class ParallelSimulation(Simulation):
     def _dem_steps(self, nsteps: int) -> None:
         s, comm = self.state, self.comm
         active = self.gas is not None and self.gas.active
-        fields = self.gas.fields if active else _off()
+        fields = self.gas.fields if active else GasPhase.off_fields()
         gp = self.gp if active else np.zeros(0)
         half = 0.5 * self.dt
         trigger = (0.5 * self.skin) ** 2
@@ -300,11 +297,6 @@ class ParallelSimulation(Simulation):
                             np.searchsorted(s.ids, keys % self.n_ids)), axis=1).astype(np.int32)
         s.hist = np.ascontiguousarray(hist)
 
-    def bridge_counts(self) -> np.ndarray:
-        return super().bridge_counts() if self.root else np.zeros(0, dtype=np.int32)
-
-    def kinetic_energy(self) -> float:
-        return super().kinetic_energy() if self.root else math.nan
 
 
 @njit(cache=True)
@@ -326,9 +318,3 @@ def _unpack(buf, start, x, v, w):
             x[start + m, k] = buf[m, k]
             v[start + m, k] = buf[m, 3 + k]
             w[start + m, k] = buf[m, 6 + k]
-
-
-def _off():
-    from fluidsweep.coupling.gas_phase import GasPhase
-
-    return GasPhase.off_fields()
