@@ -1,18 +1,14 @@
 """`fluidsweep bench scaling --quick`: the command runs end to end on 1 to 3 ranks, and its byte
 counts are the ones the exchange layer must send (bytes are exact; no time is asserted)."""
 
-import shutil
-
 import pandas as pd
 import pytest
 
 from fluidsweep.cli import main
 from fluidsweep.scene import Scene
 
-pytestmark = pytest.mark.skipif(shutil.which("mpiexec") is None, reason="needs mpiexec")
 
-
-def test_quick_scaling_bench(tmp_path):
+def test_quick_scaling_bench(tmp_path, mpirun):
     assert main(["bench", "scaling", "--quick", "--out", str(tmp_path), "--max-ranks", "3",
                  "--rounds", "1"]) == 0
     strong = pd.read_csv(tmp_path / "strong.csv")

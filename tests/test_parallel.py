@@ -11,9 +11,6 @@ where a resume forces one extra build; it never enters a force.
 
 import json
 import math
-import shutil
-import subprocess
-import sys
 
 import h5py
 import numpy as np
@@ -23,23 +20,9 @@ import pytest
 from fluidsweep import Scene, run
 from fluidsweep.parallel.slabs import DecompositionError, Slabs, bins, place_faces, work_histogram
 
-MPIEXEC = shutil.which("mpiexec")
-pytestmark = pytest.mark.skipif(MPIEXEC is None, reason="needs mpiexec (pip install mpich mpi4py)")
 PHYSICS = ("ids", "x", "v", "w", "f", "tq", "color", "wall_hist", "pairs", "hist")
 R = 5e-4
 T = 2 * R
-
-
-def mpirun(k: int, *args, timeout: float = 300, expect: int = 0) -> subprocess.CompletedProcess:
-    """`fluidsweep ARGS` on k ranks; a wrong exit status fails the test with the ranks' stderr."""
-    cmd = [MPIEXEC, "-n", str(k), sys.executable, "-m", "fluidsweep.cli", *map(str, args)]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired as exc:
-        pytest.fail(f"{' '.join(cmd)} ran past {timeout} s; stderr:\n{(exc.stderr or b'')[-4000:]}")
-    if proc.returncode != expect:
-        pytest.fail(f"{' '.join(cmd)} exited {proc.returncode}, not {expect}; stderr:\n{proc.stderr[-6000:]}")
-    return proc
 
 
 def state(run_dir) -> dict:
@@ -112,7 +95,7 @@ def dry(tmp_path_factory):
 
 
 @pytest.mark.parametrize("k", [1, 2, 3, 4])
-def test_k_ranks_repeat_the_serial_run_bit_for_bit(dry, k):
+def test_k_ranks_repeat_the_serial_run_bit_for_bit(dry, k, mpirun):
     tmp, scene = dry
     out = tmp / f"ranks{k}"
     mpirun(k, "run", scene, "--out", out, "--quiet")
@@ -123,7 +106,7 @@ def test_k_ranks_repeat_the_serial_run_bit_for_bit(dry, k):
         assert len(s["slab_bounds_m"]) == k + 1
 
 
-def test_migration_keeps_every_particle_and_the_momentum(tmp_path):
+def test_migration_keeps_every_particle_and_the_momentum(tmp_path, mpirun):
     """No gravity, a cloud that reaches no wall: the total momentum stays what it was (to
     round-off: 1e-12 of sum m|v| over the frames), no particle is lost or doubled, and many
     particles cross a face."""
@@ -153,7 +136,7 @@ def test_migration_keeps_every_particle_and_the_momentum(tmp_path):
     assert moved >= 10, f"only {moved} particles changed slab"
 
 
-def test_wet_run_on_three_ranks_repeats_the_serial_run(tmp_path):
+def test_wet_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun):
     scene = write_scene(tmp_path, "wet", colliding_scene(wet=True))
     serial = run(scene, tmp_path / "serial", quiet=True)
     assert serial.summary["bridges_formed"] > 20
@@ -163,7 +146,7 @@ def test_wet_run_on_three_ranks_repeats_the_serial_run(tmp_path):
         assert summary(tmp_path / "mpi")[key] == serial.summary[key]
 
 
-def test_a_bridged_sticking_pair_keeps_its_history_across_the_face(tmp_path):
+def test_a_bridged_sticking_pair_keeps_its_history_across_the_face(tmp_path, mpirun):
     """Two touching wet spheres drift along x through the face at W/2 (x slabs, even widths) with
     a small shear, so the bridge holds and the tangential spring is loaded all the way."""
     x0 = 0.005
@@ -190,7 +173,7 @@ def test_a_bridged_sticking_pair_keeps_its_history_across_the_face(tmp_path):
     assert end["hist"].shape == (1, 4) and np.abs(end["hist"][0, :3]).max() > 0  # spring loaded
 
 
-def test_a_rank_without_particles_works(tmp_path):
+def test_a_rank_without_particles_works(tmp_path, mpirun):
     """A pour in the bottom third of a tall box on 3 even y slabs: the top rank owns nothing."""
     data = {
         "domain": {"width": 0.01, "height": 0.06, "thickness": T},
@@ -206,7 +189,7 @@ def test_a_rank_without_particles_works(tmp_path):
     assert state(tmp_path / "mpi")["x"][:, 1].max() < 0.04  # nothing in the top slab
 
 
-def test_work_balanced_faces_follow_a_settling_pour(tmp_path):
+def test_work_balanced_faces_follow_a_settling_pour(tmp_path, mpirun):
     """A lattice filling a tall box settles: the faces move with the work (rebalances), and the
     result is still the serial one."""
     data = {
@@ -223,7 +206,7 @@ def test_work_balanced_faces_follow_a_settling_pour(tmp_path):
     assert summary(tmp_path / "mpi")["slab_rebalances"] >= 1
 
 
-def test_checkpoint_on_two_ranks_resumes_on_three(dry):
+def test_checkpoint_on_two_ranks_resumes_on_three(dry, mpirun):
     tmp, scene = dry
     out = tmp / "two-then-three"
     proc = mpirun(2, "run", scene, "--out", out, "--quiet", "--until", 0.003)
@@ -236,7 +219,7 @@ def test_checkpoint_on_two_ranks_resumes_on_three(dry):
     assert history(tmp / "serial") == history(out)
 
 
-def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path):
+def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun):
     """A fluidised bed with the gas's 13 cell rows on 3 slabs (fluidsweep/parallel/gas_phase.py):
     the deposition and the SIMPLE step give the serial numbers, so the pressure drop and the mixing
     are the serial run's exactly."""
@@ -259,7 +242,7 @@ def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path):
         assert s[key] == serial.summary[key]
 
 
-def test_a_failure_on_one_rank_stops_all_with_its_message(tmp_path):
+def test_a_failure_on_one_rank_stops_all_with_its_message(tmp_path, mpirun):
     pos, vel = gas_of_particles(n=60)
     vel[-1] = [0.0, 1e4, 0.0]  # through the top wall in one step, in the top slab
     data = colliding_scene()
@@ -270,7 +253,7 @@ def test_a_failure_on_one_rank_stops_all_with_its_message(tmp_path):
     assert summary(tmp_path / "mpi")["status"] == "failed"
 
 
-def test_an_error_only_one_rank_sees_aborts_every_rank(tmp_path):
+def test_an_error_only_one_rank_sees_aborts_every_rank(tmp_path, mpirun):
     script = tmp_path / "one_rank_fails.py"
     script.write_text(
         "from fluidsweep.parallel.comm import fail_all, world\n"
@@ -281,8 +264,7 @@ def test_an_error_only_one_rank_sees_aborts_every_rank(tmp_path):
         "    except RuntimeError as exc:\n"
         "        fail_all(comm, exc)\n"
         "comm.bcast(None)  # rank 0 waits here and must not hang\n")
-    proc = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script)], capture_output=True,
-                          text=True, timeout=120)
+    proc = mpirun.python(2, script, timeout=120, expect=None)
     assert proc.returncode != 0
     assert "rank 1 of 2 failed: RuntimeError: disk full on rank 1" in proc.stderr
 
@@ -310,7 +292,7 @@ def test_slabs_keep_the_ghost_range_and_refuse_too_many():
         place_faces(h, edges, 4, 0.003)
 
 
-def test_a_study_runs_its_cases_on_two_ranks_each(tmp_path):
+def test_a_study_runs_its_cases_on_two_ranks_each(tmp_path, mpirun):
     """[execution] ranks_per_case = 2: each case runs under mpiexec and gives the serial result."""
     from fluidsweep.sweep import Study, local_client, run_study
 
@@ -327,7 +309,7 @@ def test_a_study_runs_its_cases_on_two_ranks_each(tmp_path):
     assert_same_run(tmp_path / "serial", case_dir)
 
 
-def test_too_many_ranks_for_the_gas_rows_is_bad_input(tmp_path):
+def test_too_many_ranks_for_the_gas_rows_is_bad_input(tmp_path, mpirun):
     """Each gas slab needs 2 cell rows: 5 rows on 3 ranks is refused, exit status 2, one message."""
     data = {
         "domain": {"width": 0.01, "height": 0.05, "thickness": T},

@@ -13,8 +13,6 @@ residual is a ratio of two such sums); measured 2e-15. Every halo entry equals t
 The deposition onto the slabs is tested in the coupled runs of tests/test_parallel.py.
 """
 
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -28,7 +26,6 @@ from fluidsweep.gas.grid import GasState, Grid  # noqa: E402
 from fluidsweep.parallel.comm import SerialComm  # noqa: E402
 from fluidsweep.parallel.gas_slabs import GasSlab, SlabLayout  # noqa: E402
 
-MPIEXEC = shutil.which("mpiexec")
 SCRIPT = Path(__file__).parent / "mpi_gas_case.py"
 
 
@@ -53,17 +50,10 @@ def test_one_slab_is_the_serial_step(serial):
         assert res["halo_mismatches"] == 0
 
 
-@pytest.mark.skipif(MPIEXEC is None, reason="needs mpiexec (pip install mpich mpi4py)")
 @pytest.mark.parametrize("k", [2, 3, 4])
-def test_k_ranks_give_the_serial_step(serial, tmp_path, k):
+def test_k_ranks_give_the_serial_step(serial, tmp_path, k, mpirun):
     out = tmp_path / f"gas{k}"
-    cmd = [MPIEXEC, "-n", str(k), sys.executable, str(SCRIPT), str(out)]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    except subprocess.TimeoutExpired as exc:
-        pytest.fail(f"{' '.join(cmd)} ran past 120 s; stderr:\n{(exc.stderr or b'')[-4000:]}")
-    if proc.returncode != 0:
-        pytest.fail(f"{' '.join(cmd)} exited {proc.returncode}; stderr:\n{proc.stderr[-6000:]}")
+    mpirun.python(k, SCRIPT, out, timeout=120)
     data = np.load(out.with_suffix(".npz"))
     assert int(data["ranks"]) == k
     for name in cases.CASES:

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from fluidsweep.bench.tables import markdown, write_csv
+from fluidsweep.parallel.launcher import mpiexec_command
 
 KINDS = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles", "gas solve",
          "gas fields")
@@ -67,7 +68,7 @@ def bed_scene(n: int, velocity: float, quick: bool) -> dict:
 
 
 def mpiexec(k: int, args: list, timeout: float = 3600) -> None:
-    cmd = ["mpiexec", "-n", str(k), sys.executable, *map(str, args)]
+    cmd = [*mpiexec_command(k, oversubscribe=True), sys.executable, *map(str, args)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode:
         raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stderr[-4000:]}")
