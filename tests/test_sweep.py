@@ -74,7 +74,8 @@ def test_changing_one_value_changes_only_the_cases_it_touches(tmp_path):
         (BASE + '[sweep]\n"particles.friction" = [1, 1.0]\n', "same scene"),
         (BASE + '[sweep]\nmode = "bisect"\n', "sweep.mode"),
         (BASE + "[execution]\nretries = -1\n", "execution.retries"),
-        (BASE + '[execution]\nmpiexec = "srun -n 4"\n', "{ranks}"),
+        (BASE + '[execution]\nmpiexec = "srun -n {ranks}"\n', "cannot run commands"),
+        (BASE + '[slurm]\nsetup = ["module load x"]\n', "--trust-study-commands"),
         (BASE + '[sweep]\nmode = "adaptive"\n"run.seed" = [0]\n', "liquid.surface_tension"),
         ('scene = "test-bed"\n[set]\n"gas.inlet_velocity" = -1.0\n"run.duration" = 0.1\n',
          "gas.inlet_velocity"),
@@ -121,10 +122,34 @@ def test_completeness_needs_an_ok_summary_of_the_same_scene(tmp_path):
 
 
 def test_task_command_runs_the_case_under_mpiexec_when_ranks_exceed_one(tmp_path):
+    from fluidsweep.parallel.launcher import mpiexec_command
+
     plain = cs.Task("abc", str(tmp_path))
     assert plain.command()[-5:] == ["run", str(tmp_path / "scene.toml"), "--out", str(tmp_path), "--quiet"]
     mpi = cs.Task("abc", str(tmp_path), ranks=3, mpiexec="srun --exact -n {ranks}")
     assert mpi.command()[:4] == ["srun", "--exact", "-n", "3"] and mpi.command()[4:] == plain.command()
+    default = cs.Task("abc", str(tmp_path), ranks=2)  # no site launcher: the one matching mpi4py
+    assert default.command() == mpiexec_command(2) + plain.command()
+
+
+@pytest.mark.parametrize(
+    ("summary", "attempt", "status", "message"),
+    [
+        ({"status": "ok", "ranks": 2}, "timeout", "ok", None),  # timed out while exiting: still ok
+        ({"status": "ok", "ranks": 2}, "failed", "ok", None),
+        ({"status": "ok", "ranks": 1}, "ok", "failed", "ranks = 1, but ranks_per_case = 2"),
+        ({"status": "running", "ranks": 2}, "ok", "failed", "without an ok summary"),
+        ({"status": "running", "ranks": 2}, "timeout", "timeout", "timed out"),
+        ({"status": "failed", "ranks": 2, "error": "NaN in u"}, "failed", "failed", "NaN in u"),
+    ],
+)
+def test_the_run_directory_settles_a_case(tmp_path, summary, attempt, status, message):
+    (tmp_path / "summary.json").write_text(json.dumps(summary | {"scene_hash": "abc"}))
+    got, error = cs.settle(tmp_path, "abc", 2, attempt, "timed out" if attempt == "timeout" else "exit 1")
+    assert got == status and (message is None and error is None or message in error)
+    if "ranks = 1" in (error or ""):
+        assert "srun --mpi=pmi2 -n {ranks}" in error  # the launcher fix for the pip mpich under SLURM
+        assert not cs.is_complete(tmp_path, "abc", 2)  # so a rerun runs it again instead of skipping it
 
 
 def test_case_numbers_follow_the_printed_equations():
@@ -294,21 +319,37 @@ SLURM_STUDY = (
 "run.seed" = [0, 1]
 [execution]
 ranks_per_case = 2
-mpiexec = "srun --exact -n {ranks}"
 [slurm]
-queue = "short"
-account = "proj42"
 walltime = "00:30:00"
 cores = 8
 memory = "16GB"
 jobs = 3
-setup = ["module load openmpi", "source $HOME/venv/bin/activate"]
 """
 )
+SITE = """mpiexec = "srun --exact -n {ranks}"
+setup = ["module load openmpi", "source $HOME/venv/bin/activate"]
+[slurm]
+queue = "short"
+account = "proj42"
+walltime = "02:00:00"
+"""
+
+
+def site_study(tmp_path, text=SLURM_STUDY, site=SITE, flags=None):
+    """A study with a site file's commands and SLURM defaults applied, as `fluidsweep sweep` does."""
+    from fluidsweep.sweep.cli import apply_site
+    from fluidsweep.sweep.site import load_site
+
+    s = study(tmp_path, text)
+    (tmp_path / "site.toml").write_text(site)
+    args = argparse.Namespace(**dict.fromkeys(("queue", "walltime", "cores", "memory", "jobs", "account")))
+    vars(args).update(flags or {})
+    apply_site(s, load_site(str(tmp_path / "site.toml")), args)
+    return s
 
 
 def test_job_scripts_render_the_study_options_and_parse(tmp_path):
-    s = study(tmp_path, SLURM_STUDY)
+    s = site_study(tmp_path)
     run_job, sweep_job = render_run_job(s), render_sweep_job(s, "/data/my study.toml", "/scratch/out")
     for name, text in (("run.sbatch", run_job), ("sweep.sbatch", sweep_job)):
         path = tmp_path / name
@@ -318,7 +359,7 @@ def test_job_scripts_render_the_study_options_and_parse(tmp_path):
         for line in (
             "#SBATCH --partition=short",
             "#SBATCH --account=proj42",
-            "#SBATCH --time=00:30:00",
+            "#SBATCH --time=00:30:00",  # the study's walltime over the site's
             "#SBATCH --mem=15G",
             "module load openmpi",
         ):  # 16e9 B = 14.9 GiB, rounded up
@@ -331,8 +372,11 @@ def test_job_scripts_render_the_study_options_and_parse(tmp_path):
     assert '--scheduler "$scheduler"' in sweep_job
 
 
-def test_checked_in_job_scripts_are_the_quick_study_rendered():
-    s = Study.from_toml(ROOT / "studies/quick.toml")
+def test_checked_in_job_scripts_are_the_quick_study_rendered(tmp_path):
+    """Rendered with a site file of one setup line, for sbatch from the repository's root."""
+    quick = (ROOT / "studies/quick.toml").read_text()
+    s = site_study(tmp_path, quick, 'setup = ["source .venv/bin/activate"]\n')
+    s.commands["source"] = "~/.config/fluidsweep/site.toml"
     assert (ROOT / "slurm/run.sbatch").read_text() == render_run_job(s)
     assert (ROOT / "slurm/sweep.sbatch").read_text() == render_sweep_job(
         s, "studies/quick.toml", "runs/quick"
@@ -343,9 +387,11 @@ def test_dask_jobqueue_job_header(tmp_path):
     pytest.importorskip("dask_jobqueue")
     from dask_jobqueue.slurm import SLURMJob
 
-    s = study(tmp_path, SLURM_STUDY)
+    s = site_study(tmp_path)
     options = cluster_options(s)
-    assert options["scheduler_options"] == {"dashboard_address": None}  # no dashboard unless asked
+    # no dashboard unless asked for, and the HTTP server that Dask always starts on 127.0.0.1
+    assert options["scheduler_options"] == {"dashboard_address": "127.0.0.1:0", "dashboard": False}
+    assert cluster_options(s, "0.0.0.0:8787")["scheduler_options"]["dashboard_address"] == "0.0.0.0:8787"
     job = SLURMJob(
         scheduler="tcp://127.0.0.1:8786",
         name="w",
@@ -373,19 +419,59 @@ def test_slurm_flag_without_dask_jobqueue_is_a_clear_error(tmp_path, monkeypatch
 
     monkeypatch.setitem(sys.modules, "dask_jobqueue", None)  # as if not installed
     with pytest.raises(StudyError, match=r"pip install 'fluidsweep\[slurm\]'"):
-        slurm_cluster(study(tmp_path, SLURM_STUDY))
+        slurm_cluster(site_study(tmp_path))
 
 
-def test_sweep_command_writes_job_scripts_and_checks_flags(tmp_path, capsys):
+def test_sweep_command_writes_job_scripts_and_checks_flags(tmp_path, capsys, monkeypatch):
     parser = argparse.ArgumentParser()
     add_sweep_parser(parser.add_subparsers())
     path = tmp_path / "s.toml"
     path.write_text(SLURM_STUDY)
-    args = parser.parse_args(["sweep", str(path), "--write-jobs", str(tmp_path / "jobs"), "--queue", "long"])
+    (tmp_path / "site.toml").write_text(SITE)
+    monkeypatch.chdir(tmp_path)
+    args = parser.parse_args(
+        ["sweep", "s.toml", "--out", "out", "--write-jobs", "jobs", "--queue", "long", "--site", "site.toml"]
+    )
     assert args.func(args) == 0
-    assert "#SBATCH --partition=long" in (tmp_path / "jobs/sweep.sbatch").read_text()
+    sweep_job = (tmp_path / "jobs/sweep.sbatch").read_text()
+    assert "#SBATCH --partition=long" in sweep_job and "#SBATCH --account=proj42" in sweep_job
+    assert f"study=${{1:-{tmp_path / 's.toml'}}}" in sweep_job  # absolute: sbatch may run elsewhere
+    assert f"out=${{2:-{tmp_path / 'out'}}}" in sweep_job
+    assert f"site={tmp_path / 'site.toml'}" in sweep_job and '--site "$site"' in sweep_job
+    assert f"from {tmp_path / 'site.toml'}" in capsys.readouterr().out  # says which site file it used
     args = parser.parse_args(["sweep", str(path), "--write-jobs", str(tmp_path / "j"), "--walltime", "soon"])
     with pytest.raises(StudyError, match="slurm.walltime"):
         args.func(args)
     with pytest.raises(SystemExit):  # one place to run: --workers and --slurm exclude each other
         parser.parse_args(["sweep", str(path), "--workers", "2", "--slurm"])
+
+
+def test_written_jobs_hold_the_site_commands_and_none_from_the_study(tmp_path, capsys):
+    """The study names commands too: refused, and with trust they are printed before anything."""
+    from fluidsweep.cli import main
+
+    (tmp_path / "site.toml").write_text(SITE)
+    (tmp_path / "s.toml").write_text(SLURM_STUDY)
+    assert main(["sweep", str(tmp_path / "s.toml"), "--site", str(tmp_path / "site.toml"),
+                 "--write-jobs", str(tmp_path / "jobs")]) == 0
+    texts = {p.name: p.read_text() for p in (tmp_path / "jobs").iterdir()}
+    for text in texts.values():
+        assert "module load openmpi" in text and "source $HOME/venv/bin/activate" in text
+    assert 'srun --exact -n "$SLURM_NTASKS" python -m fluidsweep.cli run' in texts["run.sbatch"]
+
+    evil = SLURM_STUDY.replace("[slurm]", '[slurm]\nsetup = ["touch /tmp/owned"]').replace(
+        "[execution]", '[execution]\nmpiexec = "env EVIL={ranks}"'
+    )
+    (tmp_path / "evil.toml").write_text(evil)
+    capsys.readouterr()
+    argv = ["sweep", str(tmp_path / "evil.toml"), "--site", str(tmp_path / "site.toml"),
+            "--write-jobs", str(tmp_path / "evil-jobs")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "[execution] mpiexec and [slurm] setup" in err and "~/.config/fluidsweep/site.toml" in err
+    assert 'mpiexec = "env EVIL={ranks}"' in err and 'setup = ["touch /tmp/owned"]' in err  # what to write
+    assert not (tmp_path / "evil-jobs").exists()
+    assert main([*argv, "--trust-study-commands"]) == 0
+    printed = capsys.readouterr()
+    assert "env EVIL={ranks}" in printed.err and "touch /tmp/owned" in printed.err
+    assert "--trust-study-commands" in (tmp_path / "evil-jobs/sweep.sbatch").read_text()

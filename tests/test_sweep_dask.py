@@ -49,7 +49,8 @@ def synthetic_runner(task):
     scene = Scene.from_toml(Path(task.directory) / "scene.toml")
     friction, seed = scene["particles"]["friction"], scene["run"]["seed"]
     rate = 2.0 if friction < FRICTION_AT_TRANSITION.get(seed, 0.1) else 0.2
-    summary = {"status": "ok", "scene_hash": scene.hash(), "mixing_rate_per_s": rate, "wall_time_s": 0.0}
+    summary = {"status": "ok", "scene_hash": scene.hash(), "ranks": 1, "mixing_rate_per_s": rate}
+    summary["wall_time_s"] = 0.0
     (Path(task.directory) / "summary.json").write_text(json.dumps(summary))
     return {"status": cs.OK, "error": None, "attempt_wall_s": 0.0}
 

@@ -4,7 +4,8 @@ Layout: `DIR/cases/<hash>/` with `scene.toml` (the resolved scene), `case.json` 
 that made it), `run.log` (the run's stdout and stderr) and the run directory `fluidsweep run`
 writes there. A case is complete only when its `summary.json` says status "ok" for the same scene
 hash: a run that was killed says "running", a failed one "failed", and a directory left by a
-different scene never counts.
+different scene never counts. An ok summary on another number of ranks than the study asked for is
+a failure: the launcher started independent copies instead of one run (`settle`).
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ def read_summary(directory: Path) -> dict | None:
         return None
 
 
-def is_complete(directory: Path, case_id: str) -> bool:
-    """True when the run directory holds an "ok" summary of this very scene."""
+def is_complete(directory: Path, case_id: str, ranks: int | None = None) -> bool:
+    """True when the run directory holds an "ok" summary of this very scene (on `ranks` ranks if given)."""
     summary = read_summary(directory)
-    return bool(summary) and summary.get("status") == OK and summary.get("scene_hash") == case_id
+    ok = bool(summary) and summary.get("status") == OK and summary.get("scene_hash") == case_id
+    return ok and (ranks is None or summary.get("ranks") == ranks)
 
 
 def prepare(out: str | Path, case: Case) -> Path:
@@ -59,7 +61,7 @@ class Task:
     case_id: str
     directory: str
     ranks: int = 1
-    mpiexec: str = "mpiexec -n {ranks}"
+    mpiexec: str | None = None  # the site's launcher; None: the one matching this worker's mpi4py
     timeout_s: float | None = None
     attempt: int = 1
 
@@ -71,9 +73,13 @@ class Task:
         """`fluidsweep run <case>/scene.toml --out <case> --quiet`, under the MPI launcher if ranks > 1."""
         run = [sys.executable, "-m", "fluidsweep.cli", "run"]
         run += [str(Path(self.directory) / "scene.toml"), "--out", self.directory, "--quiet"]
-        if self.ranks > 1:
+        if self.ranks == 1:
+            return run
+        if self.mpiexec:
             return shlex.split(self.mpiexec.format(ranks=self.ranks)) + run
-        return run
+        from fluidsweep.parallel.launcher import mpiexec_command
+
+        return mpiexec_command(self.ranks) + run
 
 
 def run_subprocess(task: Task) -> dict:
@@ -84,8 +90,11 @@ def run_subprocess(task: Task) -> dict:
     On timeout it gets SIGTERM (an MPI launcher passes it on to its ranks), then SIGKILL after
     KILL_GRACE_S.
     """
-    command = task.command()
     start = time.perf_counter()
+    try:
+        command = task.command()
+    except RuntimeError as exc:  # no MPI launcher on this worker: the error says what to install
+        return outcome(task, FAILED, str(exc), None, start)
     with open(task.log, "a") as log:
         log.write(f"# attempt {task.attempt}: {shlex.join(command)}\n")
         log.flush()
@@ -124,3 +133,31 @@ def log_tail(path: Path, lines: int = LOG_TAIL_LINES) -> str:
         return "(no log)"
     kept = [line for line in text if line.strip() and not line.startswith("# ")]
     return " | ".join(kept[-lines:]) or "(empty log)"
+
+
+def settle(
+    directory: Path, case_id: str, ranks: int, status: str, error: str | None
+) -> tuple[str, str | None]:
+    """The case's final status and error from the attempt's outcome and what the run wrote.
+
+    The run directory has the last word: an ok summary of this scene is ok even if the attempt
+    timed out while the process exited, and no ok summary is a failure even if it exited 0. An
+    ok run on another number of ranks than asked for is failed (the launcher started copies).
+    """
+    summary = read_summary(directory)
+    if is_complete(directory, case_id):
+        got = summary.get("ranks")
+        if got != ranks:
+            return FAILED, (
+                f"the run reports ranks = {got}, but ranks_per_case = {ranks}: the MPI launcher started "
+                f"{got} independent one-rank copies instead of one {ranks}-rank run; use the launcher of "
+                "the MPI that mpi4py was built with (with the pip mpich under SLURM: "
+                'mpiexec = "srun --mpi=pmi2 -n {ranks}" in the site file)'
+            )
+        return OK, None
+    if status == OK:
+        found = "no summary.json" if summary is None else f"status {summary.get('status')!r}"
+        return FAILED, f"the run ended without an ok summary of this scene ({found})"
+    if status == FAILED and summary and summary.get("error") and summary.get("status") == FAILED:
+        return FAILED, summary["error"]  # the run's own account beats the log tail
+    return status, error

@@ -19,8 +19,8 @@ import pandas as pd
 
 from fluidsweep.io.files import write_json
 from fluidsweep.sweep import cases as cs
-from fluidsweep.sweep.results import case_row, write_tables
 from fluidsweep.sweep.study import Case, Study
+from fluidsweep.sweep.results import case_row, write_tables
 
 Runner = Callable[[cs.Task], dict]
 
@@ -78,12 +78,11 @@ class StudyRun:
         retries: int | None = None,
         stream=None,
     ):
-        from distributed import as_completed
-
         self.study, self.out, self.client, self.runner = study, Path(out), client, runner
         ex = study.options["execution"]
         self.retries = ex["retries"] if retries is None else retries
-        self.ranks, self.mpiexec, self.timeout_s = ex["ranks_per_case"], ex["mpiexec"], ex["timeout_s"]
+        self.ranks, self.timeout_s = ex["ranks_per_case"], ex["timeout_s"]
+        self.mpiexec = study.commands["mpiexec"]
         self.voidage = study.options["numbers"]["voidage"]
         self.cases: dict[str, Case] = {}
         self.records: dict[str, dict] = {}
@@ -92,7 +91,7 @@ class StudyRun:
         self.progress = CaseProgress(study.name, stream)
         self._ready: list[str] = []
         self._done = 0  # final records yielded so far
-        self._futures = as_completed()
+        self._futures = None  # as_completed, made at the first submit: no case to run, no cluster used
         self._attempts: dict[str, tuple[str, int]] = {}  # future key -> (case id, attempt)
         self.out.mkdir(parents=True, exist_ok=True)
         write_json(
@@ -114,7 +113,7 @@ class StudyRun:
             return False
         self.cases[cid] = case
         directory = cs.case_dir(self.out, cid)
-        if cs.is_complete(directory, cid):
+        if cs.is_complete(directory, cid, self.ranks):
             self.records[cid] = self._record(cid, {"status": cs.OK, "error": None}, attempts=0)
             self.report.skipped.append(cid)
             self._ready.append(cid)
@@ -131,12 +130,16 @@ class StudyRun:
             cid, str(cs.case_dir(self.out, cid)), self.ranks, self.mpiexec, self.timeout_s, attempt
         )
         future = self.client.submit(self.runner, task, pure=False)
+        if self._futures is None:
+            from distributed import as_completed
+
+            self._futures = as_completed()
         self._attempts[future.key] = (cid, attempt)
         self._futures.add(future)
 
     def completed(self) -> Iterator[tuple[Case, dict]]:
         """Yield (case, final record) as cases finish, retrying failures; the tables follow each one."""
-        while self._ready or not self._futures.is_empty():
+        while self._ready or (self._futures is not None and not self._futures.is_empty()):
             if self._ready:
                 cid = self._ready.pop(0)
             else:
@@ -166,12 +169,9 @@ class StudyRun:
         """The case's record from the runner's outcome and its run directory (which has the last word)."""
         directory = cs.case_dir(self.out, cid)
         summary = cs.read_summary(directory)
-        status, error = result.get("status", cs.FAILED), result.get("error")
-        if status == cs.OK and not cs.is_complete(directory, cid):
-            found = "no summary.json" if summary is None else f"status {summary.get('status')!r}"
-            status, error = cs.FAILED, f"the run ended without an ok summary of this scene ({found})"
-        elif status == cs.FAILED and summary and summary.get("error") and summary.get("status") == cs.FAILED:
-            error = summary["error"]  # the run's own account beats the log tail
+        status, error = cs.settle(
+            directory, cid, self.ranks, result.get("status", cs.FAILED), result.get("error")
+        )
         self.series[cid] = self._timeseries(directory) if status == cs.OK else None
         relative = directory.relative_to(self.out).as_posix()  # the study folder can move
         wall = (summary or {}).get("wall_time_s") if status == cs.OK else result.get("attempt_wall_s")
@@ -234,23 +234,26 @@ def default_workers(ranks_per_case: int) -> int:
 
 
 @contextmanager
-def local_client(workers: int, dashboard: bool = False):
+def local_client(workers: int, dashboard: str | None = None):
     """A LocalCluster of `workers` processes with one thread each, bound to 127.0.0.1.
 
-    The dashboard is off unless asked for, and then on 127.0.0.1 only (a free port).
+    dashboard: the dashboard's address, e.g. "127.0.0.1:0"; None (the default): no dashboard, and
+    the scheduler's HTTP server (which distributed always starts) on 127.0.0.1 with no routes.
     """
     import logging
 
+    import dask
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(
-        silence_logs=logging.ERROR,  # not the shutdown chatter of busy machines
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0" if dashboard else None,
-    )
+    with dask.config.set({} if dashboard else {"distributed.scheduler.http.routes": []}):
+        cluster = LocalCluster(
+            silence_logs=logging.ERROR,  # not the shutdown chatter of busy machines
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=dashboard,
+        )
     try:
         with Client(cluster) as client:
             if dashboard:

@@ -2,7 +2,9 @@
 
 A study file is TOML data, never executed. It names a base scene, overrides applied to every case
 (`[set]`), the lists whose cartesian product gives the cases (`[sweep]`), how cases run
-(`[execution]`), the numbers' inputs (`[numbers]`) and the SLURM options (`[slurm]`). Every case
+(`[execution]`), the numbers' inputs (`[numbers]`) and the SLURM sizes (`[slurm]`). The commands
+that run cases (the MPI launcher, job set-up lines) are site settings (fluidsweep.sweep.site); a
+study naming them is refused unless the user trusts it (`trust_commands`). Every case
 is a fully resolved `Scene`; its identity is `Scene.hash()`, so a case's directory depends only on
 the physics it runs, not on how the study spelled it.
 """
@@ -13,7 +15,7 @@ import difflib
 import itertools
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,14 +46,6 @@ def _walltime(v):
     return None if all(p.isdigit() for p in parts) and len(parts) <= 4 else 'must look like "HH:MM:SS"'
 
 
-def _strings(v):
-    return None if all(isinstance(s, str) for s in v) else "must be a list of strings"
-
-
-def _mpi_command(v):
-    return None if "{ranks}" in v else 'must contain "{ranks}", e.g. "mpiexec -n {ranks}"'
-
-
 NUMBER = (int, float)
 # table -> key -> (type, default, check, doc); the same shape as the scene's schema
 OPTIONS: dict[str, dict[str, tuple]] = {
@@ -67,7 +61,6 @@ OPTIONS: dict[str, dict[str, tuple]] = {
         "ranks_per_case": (int, 1, _int_at_least(1), "MPI ranks per case; > 1 runs under mpiexec"),
         "retries": (int, 1, _int_at_least(0), "reruns of a failed case"),
         "timeout_s": (NUMBER, None, _positive, "wall-clock limit of one case attempt, s"),
-        "mpiexec": (str, "mpiexec -n {ranks}", _mpi_command, "MPI launcher; {ranks} is replaced"),
     },
     "numbers": {
         "voidage": (NUMBER, 0.4, _fraction, "eps of the numbers (PHYSICS.md 9: dry eps_mf, else 0.4)"),
@@ -79,10 +72,10 @@ OPTIONS: dict[str, dict[str, tuple]] = {
         "cores": (int, None, _int_at_least(1), "cores per job (default: ranks_per_case x 4)"),
         "memory": (str, "8GB", None, "memory per job, e.g. 8GB"),
         "jobs": (int, 1, _int_at_least(1), "worker jobs (--slurm) or nodes (the allocation script)"),
-        "setup": (list, [], _strings, 'shell lines before the work, e.g. ["module load openmpi"]'),
     },
 }
 TOP_LEVEL = {"name", "scene", "set"} | set(OPTIONS)
+COMMANDS = {"mpiexec": "execution", "setup": "slurm"}  # command keys a study may hold only if trusted
 MODES = ("grid", "adaptive")
 
 
@@ -135,6 +128,41 @@ def check_options(table: str, given: dict) -> dict[str, Any]:
     return out
 
 
+def check_command(where: str, value) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or "{ranks}" not in value:
+        raise StudyError(f'{where} = {value!r}: must be a string with "{{ranks}}", e.g. "srun -n {{ranks}}"')
+    return value
+
+
+def check_setup(where: str, value) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(s, str) for s in value):
+        raise StudyError(f'{where} = {value!r}: must be a list of shell lines, e.g. ["module load openmpi"]')
+    return list(value)
+
+
+def refuse_commands(commands: dict[str, Any]) -> StudyError:
+    """The error for a study that names commands: where they go now, and the site file to write."""
+    from fluidsweep.sweep.site import DEFAULT_PATH
+
+    keys = " and ".join(f"[{COMMANDS[k]}] {k}" for k in commands)
+    lines = "\n".join(f"  {k} = {tomlvalue(v)}" for k, v in commands.items())
+    return StudyError(
+        f"{keys}: a study file is data and cannot run commands. Commands are site settings: put "
+        f"them in a site file (--site FILE, $FLUIDSWEEP_SITE, or {DEFAULT_PATH}), e.g.\n{lines}\n"
+        "and remove them from the study; or, if you trust whoever wrote this study, pass "
+        "--trust-study-commands to run them as they are"
+    )
+
+
+def tomlvalue(value) -> str:
+    """A string or a list of strings as TOML (JSON's quoting is valid TOML for these)."""
+    import json
+
+    return json.dumps(value)
+
+
 @dataclass(frozen=True)
 class Case:
     """One case: the swept values that make it (`params`) and its resolved scene."""
@@ -149,7 +177,13 @@ class Case:
 
 @dataclass
 class Study:
-    """A checked study file. `cases()` expands it; `case(params)` builds one case of it."""
+    """A checked study file. `cases()` expands it; `case(params)` builds one case of it.
+
+    `commands` are the commands its cases and jobs run: `mpiexec` (None: the launcher matching
+    mpi4py) and `setup` (job set-up lines). They come from the site file (`apply_site` in
+    fluidsweep.sweep.cli), or from the study itself when it was read with trust_commands.
+    `slurm_given` is the [slurm] table as written, before defaults.
+    """
 
     name: str
     scene: str
@@ -157,9 +191,11 @@ class Study:
     sweep: dict[str, list]
     options: dict[str, dict[str, Any]]
     source: str = ""
+    commands: dict[str, Any] = field(default_factory=lambda: {"mpiexec": None, "setup": []})
+    slurm_given: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> Study:
+    def from_toml(cls, path: str | Path, trust_commands: bool = False) -> Study:
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text())
@@ -168,13 +204,21 @@ class Study:
         except tomllib.TOMLDecodeError as exc:
             raise StudyError(f"{path}: not valid TOML: {exc}") from None
         try:
-            return cls.from_dict(data, base_dir=path.parent, default_name=path.stem, source=str(path))
+            return cls.from_dict(
+                data, base_dir=path.parent, default_name=path.stem, source=str(path),
+                trust_commands=trust_commands,
+            )
         except SceneError as exc:
             raise StudyError(f"{path}: {exc}") from None
 
     @classmethod
     def from_dict(
-        cls, data: dict, base_dir: str | Path = ".", default_name: str = "study", source: str = ""
+        cls,
+        data: dict,
+        base_dir: str | Path = ".",
+        default_name: str = "study",
+        source: str = "",
+        trust_commands: bool = False,
     ) -> Study:
         for key, value in data.items():
             if key not in TOP_LEVEL:
@@ -182,6 +226,11 @@ class Study:
             if key in OPTIONS or key == "set":
                 if not isinstance(value, dict):
                     raise StudyError(f"[{key}] must be a table")
+        data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+        commands = {key: data.get(table, {}).pop(key) for key, table in COMMANDS.items()
+                    if key in data.get(table, {})}
+        if commands and not trust_commands:
+            raise refuse_commands(commands)
         name = _check("name", data.get("name", default_name), str, None)
         if "scene" not in data:
             raise StudyError(
@@ -202,8 +251,13 @@ class Study:
         sweep = {k: v for k, v in raw_sweep.items() if "." in k}
         options = {t: check_options(t, data.get(t, {}) if t != "sweep" else {}) for t in OPTIONS}
         options["sweep"] = check_options("sweep", {k: v for k, v in raw_sweep.items() if "." not in k})
-        study = cls(name, scene, fixed, sweep, options, source)
+        study = cls(name, scene, fixed, sweep, options, source, slurm_given=dict(data.get("slurm", {})))
         study._validate()
+        if commands:
+            study.commands = {
+                "mpiexec": check_command("execution.mpiexec", commands.get("mpiexec")),
+                "setup": check_setup("slurm.setup", commands.get("setup", [])),
+            }
         return study
 
     def _validate(self) -> None:
