@@ -1,8 +1,9 @@
 """`fluidsweep report`: every figure drawn from a generated study, and the data drawn equals the tables.
 
 The study directory is made the way a sweep makes it: cases from a real `Study` (test-bed with
-[gas] and [liquid]), each case directory written by `cases.prepare`, rows by `results.case_row` and
-the tables by `results.write_tables`, snapshots by the run's `SnapshotWriter`. Only the runs are
+[gas] and [liquid]), each case directory written by `cases.prepare`, the tables by
+`tables.write_tables` (as the sweep writes them after every case), snapshots by the run's
+`SnapshotWriter`. Only the runs are
 synthetic: their time series follow known laws, and the summaries are computed from those series
 as the engine computes them (mixing fit of analysis/mixing.py, pressure-drop window statistics).
 """
@@ -17,22 +18,24 @@ import pandas as pd
 import pytest
 
 from fluidsweep import numbers
-from fluidsweep.analysis.mixing import fit_mixing_rate
+from fluidsweep.analysis.mixing import RANDOM_INTENSITY, fit_mixing_rate
 from fluidsweep.analysis.report import FIGURES, add_report_parser, write_report
 from fluidsweep.io.files import write_json, write_parquet
 from fluidsweep.io.snapshots import SnapshotWriter
 from fluidsweep.sweep import cases as cs
 from fluidsweep.sweep.derived import umf_by_surface_tension
-from fluidsweep.sweep.results import case_row, write_tables
 from fluidsweep.sweep.study import Study
+from fluidsweep.sweep.tables import write_tables
 
 GAMMAS = (0.0, 1e-3, 1e-2)
 VELOCITIES = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 SETTLE, STARTUP, DT_OUT, N_RUN = 0.02, 0.05, 1e-3, 200  # s, s, s, output rows after the gas start
 UMF_DRY, UMF_CHANGE_TOP = 0.35, 30.0  # m/s; % change of u_mf at the largest gamma (linear in gamma)
 FAILED = (1e-3, 0.3)  # (gamma, U) of the case that failed
+UNRESOLVED = (1e-2, 0.3)  # (gamma, U) of a case whose fit is taken as unresolved (rate NaN)
 SNAPSHOT_TIMES = (0.0, 0.01, 0.02, 0.07, 0.12, 0.17, 0.22)
 N_PARTICLES, RADIUS, WIDTH = 40, 5e-4, 0.01
+BED_EPS = 0.42  # every case's bed void fraction: the measured dry eps_mf of Ca_g
 
 
 def true_umf(gamma: float) -> float:
@@ -89,9 +92,11 @@ def summary_of(case_id: str, series: pd.DataFrame) -> dict:
         "pressure_drop_std_pa": float(window.std(ddof=1)),
         "mixing_rate_per_s": fit["mixing_rate_per_s"],
         "mixing_rate_stderr": fit["mixing_rate_stderr"],
-        "segregation_intensity_initial": fit["intensity_initial"],
-        "segregation_intensity_final": fit["intensity_final"],
-        "bed_void_fraction": 0.42,
+        "mixing_fit_status": fit["status"],
+        "segregation_intensity_fit_initial": fit["intensity_fit_initial"],
+        "segregation_intensity_fit_asymptote": fit["intensity_fit_asymptote"],
+        "segregation_intensity_random": RANDOM_INTENSITY,
+        "bed_void_fraction": BED_EPS,
         "max_overlap_ratio": 0.01,
     }
 
@@ -134,7 +139,7 @@ def study(tmp_path_factory):
         }
     )
     rng = np.random.default_rng(11)
-    rows, series = [], {}
+    cases, records, series = {}, {}, {}
     for case in definition.cases():
         cid, directory = case.case_id, cs.prepare(root, case)
         gamma, u = case.params["liquid.surface_tension"], case.params["gas.inlet_velocity"]
@@ -149,15 +154,20 @@ def study(tmp_path_factory):
         if (gamma, u) == FAILED:
             record |= {"status": "failed", "error": "exit code 1: run failed: overlap above 10 %"}
             summary = None
-        else:
-            ca = numbers.capillary_number(0.4, gamma, numbers.GAS_VISCOSITY, numbers.GAS_DENSITY, u, RADIUS)
+        else:  # the synthetic rate law's Ca_g, at the eps the study measures (BED_EPS)
+            ca = numbers.capillary_number(
+                BED_EPS, gamma, numbers.GAS_VISCOSITY, numbers.GAS_DENSITY, u, RADIUS
+            )
             series[cid] = synthetic_series(gamma, u, ca, rng)
             summary = summary_of(cid, series[cid])
+            if (gamma, u) == UNRESOLVED:
+                summary |= {"mixing_rate_per_s": math.nan, "mixing_rate_stderr": math.nan,
+                            "mixing_fit_status": "unresolved"}
             write_json(directory / "summary.json", summary)
             if u == max(VELOCITIES):
                 write_snapshots(directory, rng)
-        rows.append(case_row(cid, case.params, case.scene, record, summary, 0.4))
-    write_tables(root, rows, series)
+        cases[cid], records[cid] = case, record | {"summary": summary}
+    write_tables(root, cases, records, series, definition.options)
     return root
 
 
@@ -222,10 +232,9 @@ def test_segregation_figures_plot_the_time_series(report):
             # the dashed fit starts at I_0 and decays at k: I_0 exactly at t_0 (exp(0) = 1), and
             # (I - I_inf) / (I_0 - I_inf) = exp(-k (t - t_0)) to rounding (1e-9 relative)
             fit = line["fit"]
-            assert fit["intensity"][0] == pytest.approx(case["segregation_intensity_initial"], rel=1e-12)
-            ratio = (fit["intensity"] - case["segregation_intensity_final"]) / (
-                case["segregation_intensity_initial"] - case["segregation_intensity_final"]
-            )
+            i0, i_inf = case["segregation_intensity_fit_initial"], case["segregation_intensity_fit_asymptote"]
+            assert fit["intensity"][0] == pytest.approx(i0, rel=1e-12)
+            ratio = (fit["intensity"] - i_inf) / (i0 - i_inf)
             np.testing.assert_allclose(ratio, np.exp(-case["mixing_rate_per_s"] * fit["t"]), rtol=1e-9)
         else:
             assert "fit" not in line
@@ -239,7 +248,7 @@ def test_mixing_rate_figure_plots_every_wet_case_with_a_rate(report):
     plotted = {cid for s in data["series"] for cid in s["case_id"]}
     assert plotted == set(wet.loc[wet["mixing_rate_per_s"].notna(), "case_id"])
     assert set(data["omitted"]) == set(wet.loc[wet["mixing_rate_per_s"].isna(), "case_id"])
-    assert data["omitted"]  # the slow cohesive cases have no resolved rate: the note path is exercised
+    assert data["omitted"] == [case_at(results, *UNRESOLVED)["case_id"]]  # the note's path
     for s in data["series"]:
         table = results.set_index("case_id").loc[s["case_id"]]
         assert (table["velocity"] == s["velocity"]).all()
@@ -276,7 +285,7 @@ def test_pressure_figures_plot_the_series_and_the_table(report, derived_umf):
         assert s["u_mf"] == umf.loc[s["surface_tension"], "u_mf"]
 
 
-def test_umf_change_figure_plots_the_derived_table(report, derived_umf):
+def test_umf_change_figure_plots_the_derived_table(report, derived_umf, study):
     """Points: derived.umf_by_surface_tension's change against eq 4-8 at U = u_mf; and the largest
     gamma's change is the synthetic +30 % within 3 of its propagated standard errors (the fixed
     noise seed makes this deterministic; 3 sigma, so a correct pipeline fails for < 0.3 % of seeds)."""
@@ -286,9 +295,11 @@ def test_umf_change_figure_plots_the_derived_table(report, derived_umf):
     data = drawn["fig4_9_umf_change"]
     gammas = data["surface_tension"]
     np.testing.assert_array_equal(data["change_percent"], wet.loc[gammas, "change_percent"])
+    umf_table = pd.read_parquet(study / "umf.parquet")
+    assert (umf_table["eps_source"] == "dry_measured").all()  # the dry series measures eps_mf
     expected_ca = [
         numbers.capillary_number(
-            0.4, g, numbers.GAS_VISCOSITY, numbers.GAS_DENSITY, wet.loc[g, "u_mf"], RADIUS
+            BED_EPS, g, numbers.GAS_VISCOSITY, numbers.GAS_DENSITY, wet.loc[g, "u_mf"], RADIUS
         )
         for g in gammas
     ]

@@ -200,8 +200,9 @@ def test_adaptive_mode_brackets_a_synthetic_transition_to_its_tolerance(tmp_path
         assert line["lo"] < friction <= line["hi"] and line["hi"] / line["lo"] - 1 <= tolerance
         # bisection in log scale from [0.01, 1]: the ratio 100 halves in log each step
         assert line["refinements"] == math.ceil(math.log2(math.log(100) / math.log(1 + tolerance)))
-    saved = json.loads((tmp_path / "out/transitions.json").read_text())
-    assert saved["tolerance"] == tolerance and len(saved["lines"]) == 2
+    saved = pd.read_parquet(tmp_path / "out/transitions.parquet").set_index("run.seed")
+    assert (saved["method"] == "adaptive").all() and (saved["status"] == "bracketed").all()
+    assert all((saved.loc[s, "lo"], saved.loc[s, "hi"]) == (lines[s]["lo"], lines[s]["hi"]) for s in lines)
     results = pd.read_parquet(tmp_path / "out/results.parquet")
     assert results["status"].eq("ok").all() and len(results) == sum(line["cases"] for line in lines.values())
     again = run_study(study, tmp_path / "out", client, runner=synthetic_runner)  # same bisection, all done

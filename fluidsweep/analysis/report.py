@@ -11,8 +11,8 @@ Choices (also stated in summary.md):
   keys, e.g. a seed, repeat a surface tension and velocity);
 - 4.3 and 4.5 use one velocity: the one with the most surface tensions, the highest on a tie;
   4.4 and 4.7 one surface tension: dry where there is a dry case, else the smallest;
-- 4.9's Ca_g is eq 4-8 at the slip velocity U = that surface tension's own (fluctuation) u_mf, with
-  the study's eps and the gas and particle constants of the case's scene.toml (results.parquet's
+- 4.9's Ca_g is eq 4-8 at the slip velocity U = that surface tension's own (fluctuation) u_mf, on
+  the eps of the study's umf.parquet (the measured dry eps_mf, else [numbers] voidage; results.parquet's
   Ca_g column is at each case's inlet velocity instead).
 """
 
@@ -27,7 +27,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fluidsweep import numbers
 from fluidsweep.analysis.mixing import NEIGHBOURS
 from fluidsweep.scene import SceneError
 
@@ -43,6 +42,9 @@ FIGURES = {
 }
 RANDOM_MIXTURE = math.sqrt(0.25 / NEIGHBOURS)  # I of a random mixture with p = 1/2 (PHYSICS.md 10)
 SIDE_COLOURS = ("tab:blue", "tab:orange")  # particle colour 0 (left at gas start), 1 (right)
+UMF_SHOWN = ("surface_tension", "n_velocities", "window_start_s", "u_mf", "u_mf_err", "u_mf_status",
+             "u_mf_classical", "u_mf_classical_err", "change_percent", "change_percent_err", "eps",
+             "eps_source", "Ca_g_at_umf")
 T_LABEL = r"time since gas start $t - t_\mathrm{gas}$ [s]"
 I_LABEL = r"intensity of segregation $I$ [–]"
 U_LABEL = r"superficial gas velocity $U$ [m/s]"
@@ -292,8 +294,8 @@ def _segregation(cases: pd.DataFrame, timeseries: pd.DataFrame, labels, colour_o
         rate = float(case["mixing_rate_per_s"])
         if math.isfinite(rate):
             i0, i_inf = (
-                float(case["segregation_intensity_initial"]),
-                float(case["segregation_intensity_final"]),
+                float(case["segregation_intensity_fit_initial"]),
+                float(case["segregation_intensity_fit_asymptote"]),
             )
             tt = np.linspace(t[0], t[-1], 200)
             (fit,) = ax.plot(
@@ -516,46 +518,29 @@ def pressure_std_vs_velocity(results, stem, umf: pd.DataFrame | None = None) -> 
     return {"series": series, **_labels(ax), "files": _save(fig, stem)}
 
 
-def umf_table(results: pd.DataFrame, timeseries: pd.DataFrame, root, start_up: float) -> pd.DataFrame:
-    """`derived.umf_by_surface_tension` with Ca_g_at_umf: eq 4-8 at U = that surface tension's u_mf.
+def umf_table(results: pd.DataFrame, timeseries: pd.DataFrame, root, start_up: float | None = None):
+    """The study's u_mf per surface tension: its umf.parquet, or with `start_up` (a window other than
+    the cases' own) `derived.umf_lines` recomputed from the time series. One row per surface tension:
+    the first line's where other swept keys (a seed) repeat it. Ca_g_at_umf is eq 4-8 at U = that
+    u_mf, on the eps the study used (`eps_source`)."""
+    from fluidsweep.sweep.derived import umf_lines, umf_numbers
 
-    Only finite pressure-drop samples enter (those before the gas start are NaN). eps is the case's
-    results eps; rho_g, mu_g and R come from the first ok case of that surface tension's scene.toml.
-    """
-    from fluidsweep.sweep.derived import umf_by_surface_tension
-
-    if "pressure_drop_pa" not in timeseries:
-        raise MissingData("the time series have no pressure_drop_pa (the cases ran without gas)")
-    finite = timeseries[np.isfinite(timeseries["pressure_drop_pa"].to_numpy(dtype=float))]
-    try:
-        table = umf_by_surface_tension(results, finite, start_up)
-    except ValueError as exc:
-        raise MissingData(f"u_mf per surface tension: {exc}") from None
+    path = Path(root) / "umf.parquet"
+    if start_up is None and path.is_file():
+        table = pd.read_parquet(path)
+    else:
+        if "pressure_drop_pa" not in timeseries:
+            raise MissingData("the time series have no pressure_drop_pa (the cases ran without gas)")
+        frame = results if start_up is None else results.assign(startup_s=start_up)
+        try:
+            table = umf_numbers(umf_lines(frame, timeseries), frame)
+        except KeyError as exc:
+            raise MissingData(f"{path} is missing and results.parquet lacks {exc}: rerun the sweep to "
+                              "rewrite its tables") from None
+    table = table[table["cases_ok"] > 0]
     if table.empty:
         raise MissingData("no ok case with a pressure-drop series")
-    ok = ok_cases(results)
-    capillary = []
-    for gamma, u_mf in zip(table["surface_tension"], table["u_mf"], strict=True):
-        case = at_value(ok, "surface_tension", gamma).iloc[0]
-        try:
-            scene = _scene(root, case)
-        except MissingData:  # Ca_g unknown for this surface tension: NaN, and fig 4.9 leaves it out
-            scene = {}
-        gas = scene.get("gas")
-        if not (math.isfinite(u_mf) and gas):
-            capillary.append(math.nan)
-            continue
-        capillary.append(
-            numbers.capillary_number(
-                float(case["eps"]),
-                gamma,
-                gas["viscosity"],
-                gas["density"],
-                u_mf,
-                scene["particles"]["radius"],
-            )
-        )
-    return table.assign(Ca_g_at_umf=capillary)
+    return one_per(table, "surface_tension").reset_index(drop=True)
 
 
 def _scene(root, case) -> dict:
@@ -667,13 +652,13 @@ def write_report(
         )
     if out.exists() and not out.is_dir():
         raise ReportError(f"--out {out}: a file, not a folder")
-    source = "--start-up"
+    given, source = start_up, "--start-up"
     if start_up is None:
         start_up, source = study_start_up(results, root)
     out.mkdir(parents=True, exist_ok=True)
     umf, umf_note = None, None
     try:
-        umf = umf_table(results, timeseries, root, start_up)
+        umf = umf_table(results, timeseries, root, given)
     except MissingData as exc:
         umf_note = str(exc)
     makers = {
@@ -697,7 +682,11 @@ def write_report(
             drawn[name] = make(out / name)
         except MissingData as exc:
             drawn[name] = {"skipped": str(exc)}
-    (out / "summary.md").write_text(summary_markdown(root, results, drawn, umf, umf_note, start_up, source))
+    mixing = root / "mixing.parquet"
+    mixing = pd.read_parquet(mixing) if mixing.is_file() else None
+    (out / "summary.md").write_text(
+        summary_markdown(root, results, drawn, umf, umf_note, start_up, source, mixing)
+    )
     return drawn
 
 
@@ -730,10 +719,14 @@ def _cases_table(results: pd.DataFrame, ids, columns) -> str:
     return markdown_table(rows[[c for c in columns if c in rows]])
 
 
-def summary_markdown(root, results, drawn, umf, umf_note, start_up, source) -> str:
-    """The tables behind each figure, what each figure chose, and why a skipped one was skipped."""
-    from fluidsweep.sweep.derived import mixing_relative_to_dry
+def summary_markdown(root, results, drawn, umf, umf_note, start_up, source, mixing=None) -> str:
+    """The tables behind each figure, what each figure chose, and why a skipped one was skipped.
 
+    `mixing`: the study's mixing.parquet (`derived.mixing_table`, computed here when None)."""
+    from fluidsweep.sweep.derived import mixing_table
+
+    if mixing is None:
+        mixing = mixing_table(results)
     ok = ok_cases(results)
     text = [
         f"# Report of the study in `{root}`",
@@ -745,15 +738,15 @@ def summary_markdown(root, results, drawn, umf, umf_note, start_up, source) -> s
     bad = results[results["status"] != "ok"]
     if len(bad):
         text += ["Cases left out (not ok):", "", markdown_table(bad[["case_id", "status", "error"]]), ""]
-    mixing = [
+    fits = [
         "case_id",
         "surface_tension",
         "velocity",
         "Ca_g",
         "mixing_rate_per_s",
         "mixing_rate_stderr",
-        "segregation_intensity_initial",
-        "segregation_intensity_final",
+        "segregation_intensity_fit_initial",
+        "segregation_intensity_fit_asymptote",
     ]
     for name, title in FIGURES.items():
         data = drawn[name]
@@ -779,16 +772,19 @@ def summary_markdown(root, results, drawn, umf, umf_note, start_up, source) -> s
             text += [
                 f"{fixed}. The mixing-rate fit of each run (dashed in the figure):",
                 "",
-                _cases_table(results, [line["case_id"] for line in data["lines"]], mixing),
+                _cases_table(results, [line["case_id"] for line in data["lines"]], fits),
             ]
         elif name == "fig4_6_mixing_rate_vs_capillary":
-            table = results.assign(mixing_rate_rel_dry=mixing_relative_to_dry(results))
-            table = table[table["status"] == "ok"].sort_values(["velocity", "surface_tension"], kind="stable")
+            table = mixing[mixing["status"] == "ok"]
+            table = table.sort_values(["velocity", "surface_tension"], kind="stable")
+            columns = ["case_id", "surface_tension", "velocity", "Ca_g", "mixing_rate_per_s",
+                       "mixing_rate_stderr", "mixing_rate_rel_dry", "mixing_rate_rel_dry_err",
+                       "mixing_time_s", "cohesive_measured"]
             text += [
-                "Every ok case; mixing_rate_rel_dry is k over the dry k at the same velocity "
-                "(`derived.mixing_relative_to_dry`).",
+                "Every ok case (the study's mixing.parquet); mixing_rate_rel_dry is k over the dry k at "
+                "the same velocity, with its propagated standard error.",
                 "",
-                markdown_table(table[mixing + ["mixing_rate_rel_dry"]]),
+                markdown_table(table[columns]),
             ]
             if data["omitted"]:
                 text += ["", f"Wet cases without a fitted rate, not drawn: {', '.join(data['omitted'])}."]
@@ -809,9 +805,9 @@ def summary_markdown(root, results, drawn, umf, umf_note, start_up, source) -> s
             ]
         elif name == "fig4_9_umf_change":
             text += [
-                "u_mf per surface tension (`derived.umf_by_surface_tension`: the fluctuation u_mf, hinge "
-                "fit of std Δp, beside the classical maximum of mean Δp), its change from dry, and Ca_g "
-                "(eq 4-8) at U = that u_mf with the study's eps: the table below.",
+                "u_mf per surface tension (the study's umf.parquet: the fluctuation u_mf, hinge fit of "
+                "std Δp, beside the classical maximum of mean Δp), its change from dry, and Ca_g (eq 4-8) "
+                "at U = that u_mf on the eps in its eps column: the table below.",
                 "",
             ]
         text.append("")
@@ -819,7 +815,7 @@ def summary_markdown(root, results, drawn, umf, umf_note, start_up, source) -> s
         text += [
             "## u_mf per surface tension",
             "",
-            markdown_table(umf.drop(columns=["message"])),
+            markdown_table(umf[[c for c in UMF_SHOWN if c in umf]]),
             "",
             "Locator messages:",
             "",

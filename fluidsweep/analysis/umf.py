@@ -323,3 +323,23 @@ def umf_from_series(cases, start_up: float, umf_dry: float | None = None, umf_dr
         else:
             out["change_percent"], out["change_percent_err"] = math.nan, math.nan
     return out
+
+
+def eps_mf(velocities, void_fractions, u_mf: float) -> dict:
+    """The bed's void fraction at minimum fluidisation: the mean over the fixed-bed runs, u <= u_mf.
+
+    Below u_mf the bed does not expand, so every run there measures the packed bed that the gas
+    starts to fluidise (thesis 4.2; studies/umf-dry). Returns eps, stderr (sd / sqrt(n), ddof = 1;
+    NaN for one run), n, status ("measured", or "not_enough_data" without a finite void fraction
+    at u <= u_mf) and message.
+    """
+    u = np.asarray(velocities, dtype=float)
+    eps = np.asarray(void_fractions, dtype=float)
+    fixed = eps[(u <= u_mf) & np.isfinite(eps)] if math.isfinite(u_mf) else eps[:0]
+    if fixed.size == 0:
+        return {"eps": math.nan, "stderr": math.nan, "n": 0, "status": "not_enough_data",
+                "message": f"no run with a void fraction at u <= u_mf = {u_mf:.4g}"}
+    err = float(fixed.std(ddof=1) / math.sqrt(fixed.size)) if fixed.size > 1 else math.nan
+    return {"eps": float(fixed.mean()), "stderr": err, "n": int(fixed.size), "status": "measured",
+            "message": f"eps_mf = {fixed.mean():.4g}: mean bed void fraction of {fixed.size} runs at "
+                       f"u <= {u_mf:.4g}"}

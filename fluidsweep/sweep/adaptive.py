@@ -7,7 +7,8 @@ when its `metric` (default: the mixing rate) relative to the dry case of its lin
 bisects in log scale, next = sqrt(lo hi), one case at a time, each submitted as soon as the previous
 result of its line arrives (lines run side by side), until hi / lo - 1 <= tolerance. At fixed
 velocity and eps, Ca_g (eq 4-8) is proportional to gamma, so the bracket on gamma is the bracket on
-Ca_g with the same ratio. The outcome of every line goes to `DIR/transitions.json`.
+Ca_g with the same ratio. Every line's bracket, in the refined value and in Ca_g, is in
+`DIR/transitions.parquet` (`derived.measured_transition`, rewritten after every case).
 """
 
 from __future__ import annotations
@@ -16,11 +17,9 @@ import itertools
 import math
 from pathlib import Path
 
-from fluidsweep.io.files import write_json
 from fluidsweep.sweep import cases as cs
 from fluidsweep.sweep.derived import first_cohesive_bracket
 from fluidsweep.sweep.execute import Runner, StudyRun
-from fluidsweep.sweep.results import case_numbers
 from fluidsweep.sweep.study import Case, Study
 
 BRACKETED = "bracketed"
@@ -74,19 +73,11 @@ class Line:
         self.status, self.message = status, message
         return None
 
-    def outcome(self, voidage: float) -> dict:
-        """The line's result row: its params, bracket, and the Ca_g bracket (NaN without a gas velocity)."""
+    def outcome(self) -> dict:
+        """The line's result: its params, status, message and bracket (transitions.parquet has its Ca_g)."""
         lo, hi = self.bracket() if self.status != "failed" else (None, None)
         row = {**self.params, "status": self.status, "message": self.message, "refine": self.key}
         row |= {"lo": lo, "hi": hi, "transition": math.sqrt(lo * hi) if lo and hi else None}
-        ends = (("lo", lo), ("hi", hi))
-        numbers = {end: case_numbers(self.cases[v].scene.to_dict(), voidage) if v else {} for end, v in ends}
-        row["velocity"] = numbers["lo"].get("velocity", numbers["hi"].get("velocity"))
-        for end in ("lo", "hi"):
-            row[f"Ca_g_{end}"] = numbers[end].get("Ca_g")
-        ca_lo, ca_hi = row["Ca_g_lo"], row["Ca_g_hi"]
-        finite = ca_lo is not None and ca_hi is not None and ca_lo > 0 and ca_hi > 0
-        row["Ca_g_transition"] = math.sqrt(ca_lo * ca_hi) if finite else None
         row["cases"], row["refinements"] = len(self.metric), self.refinements
         return row
 
@@ -125,8 +116,5 @@ def run_adaptive(
         if following is not None:
             submit(line, following)
     run.progress.close()
-    voidage = study.options["numbers"]["voidage"]
-    transitions = [line.outcome(voidage) for line in lines]
-    write_json(Path(out) / "transitions.json", {"tolerance": opts["tolerance"], "lines": transitions})
-    run.report.extra["transitions"] = transitions
+    run.report.extra["transitions"] = [line.outcome() for line in lines]
     return run.report

@@ -20,7 +20,7 @@ import pandas as pd
 from fluidsweep.io.files import write_json
 from fluidsweep.sweep import cases as cs
 from fluidsweep.sweep.study import Case, Study
-from fluidsweep.sweep.results import case_row, write_tables
+from fluidsweep.sweep.tables import write_tables
 
 Runner = Callable[[cs.Task], dict]
 
@@ -191,18 +191,7 @@ class StudyRun:
         return pd.read_parquet(path) if path.is_file() else None
 
     def write(self) -> None:
-        rows = [
-            case_row(
-                cid,
-                case.params,
-                case.scene,
-                self.records[cid],
-                self.records[cid].get("summary"),
-                self.voidage,
-            )
-            for cid, case in self.cases.items()
-        ]
-        write_tables(self.out, rows, {cid: self.series.get(cid) for cid in self.cases})
+        write_tables(self.out, self.cases, self.records, self.series, self.study.options)
 
 
 def run_study(

@@ -1,4 +1,5 @@
-"""The study's tables: `results.parquet` (one row per case) and `timeseries.parquet` (long format).
+"""The rows of `results.parquet` (one per case) and the long `timeseries.parquet`; written, with the
+aggregate tables, by `fluidsweep.sweep.tables.write_tables`.
 
 Column naming: the swept parameters keep their dotted scene names ("particles.friction"); nothing
 else has a dot in its name, so `swept_columns(frame)` finds them again in any results table.
@@ -8,12 +9,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from pathlib import Path
 
 import pandas as pd
 
 from fluidsweep import numbers
-from fluidsweep.io.files import write_parquet
 from fluidsweep.scene import Scene
 
 # summary.json metrics that every row carries (NaN where a run does not report them; DESIGN.md)
@@ -28,14 +27,24 @@ METRICS = (
     "pressure_drop_std_pa",
     "mixing_rate_per_s",
     "mixing_rate_stderr",
-    "segregation_intensity_initial",
-    "segregation_intensity_final",
+    "segregation_intensity_first",
+    "segregation_intensity_last",
+    "segregation_intensity_fit_initial",
+    "segregation_intensity_fit_asymptote",
+    "segregation_intensity_random",
+    "mixing_time_s",
+    "mixing_fit_status",
     "mixing_progress",
     "bed_void_fraction",
     "bridges_formed",
     "bridges_ruptured",
     "max_overlap_ratio",
 )
+# summaries written before issue 13 named the fitted intensities so; read them as a fallback
+OLD_NAMES = {
+    "segregation_intensity_fit_initial": "segregation_intensity_initial",
+    "segregation_intensity_fit_asymptote": "segregation_intensity_final",
+}
 RECORD_COLUMNS = ("status", "error", "attempts", "wall_time_s", "log", "case_dir")
 
 
@@ -45,7 +54,8 @@ def case_numbers(data: Mapping, voidage: float = numbers.DEFAULT_VOIDAGE) -> dic
     Surface tension: [liquid] surface_tension, 0 for a scene without [liquid] (dry, DESIGN.md).
     Velocity: the superficial inlet velocity [gas] inlet_velocity taken as the slip u - v_p; without
     [gas] there is none and Co, Ca_g are NaN. eps: `voidage` (the dry bed's eps_mf when measured,
-    else 0.4). The bed height of Co is the settled height of the bed at eps
+    else 0.4). Ca_g_interstitial is eq 4-8 at the interstitial slip U / eps. The bed height of Co
+    is the settled height of the bed at eps
     (`numbers.settled_height`). Ca_g is eq 4-8. The cohesive verdict is `numbers.verdict`'s, None
     while a group is unknown.
     """
@@ -61,8 +71,9 @@ def case_numbers(data: Mapping, voidage: float = numbers.DEFAULT_VOIDAGE) -> dic
         height = numbers.settled_height(p["count"], radius, d["width"], d["thickness"], voidage)
         collision = numbers.collision_number(bond, radius, height, velocity, g)
         capillary = numbers.capillary_number(voidage, gamma, mu_g, rho_g, velocity, radius)
+        interstitial = numbers.capillary_number(voidage, gamma, mu_g, rho_g, velocity / voidage, radius)
     else:
-        collision = capillary = math.nan
+        collision = capillary = interstitial = math.nan
     groups = {
         k: (None if math.isnan(v) else v) for k, v in (("Bo_g", bond), ("Co", collision), ("Ca_g", capillary))
     }
@@ -73,6 +84,10 @@ def case_numbers(data: Mapping, voidage: float = numbers.DEFAULT_VOIDAGE) -> dic
         "Bo_g": bond,
         "Co": collision,
         "Ca_g": capillary,
+        "Ca_g_interstitial": interstitial,
+        "radius": radius,
+        "gas_density": rho_g if gas else math.nan,
+        "gas_viscosity": mu_g if gas else math.nan,
         "u_mf_wen_yu": numbers.u_mf_wen_yu(radius, density, rho_g, mu_g, g) if g > 0 else math.nan,
         "cohesive_predicted": numbers.verdict(groups)[0],
     }
@@ -85,9 +100,10 @@ def case_row(
     summary = summary or {}
     row = {"case_id": case_id, **params, **case_numbers(scene.to_dict(), voidage)}
     row["gas_start_s"] = scene["run"]["settle_time"]
+    row["startup_s"] = (scene.to_dict().get("gas") or {}).get("startup_time", math.nan)
     for key in METRICS:
-        value = summary.get(key)
-        row[key] = math.nan if value is None else value
+        value = summary.get(key, summary.get(OLD_NAMES.get(key)))
+        row[key] = (None if key == "mixing_fit_status" else math.nan) if value is None else value
     for key in RECORD_COLUMNS:
         row[key] = record.get(key)
     return row
@@ -98,13 +114,16 @@ def swept_columns(frame: pd.DataFrame) -> list[str]:
     return [c for c in frame.columns if "." in c]
 
 
-def write_tables(out: str | Path, rows: list[dict], series: dict[str, pd.DataFrame]) -> None:
-    """Write results.parquet and timeseries.parquet atomically (each file whole, old or new)."""
-    out = Path(out)
+def results_frame(rows: list[dict]) -> pd.DataFrame:
+    """The rows as results.parquet's frame; cohesive_predicted as a nullable boolean, not objects."""
     results = pd.DataFrame(rows)
-    if "cohesive_predicted" in results:  # True / False / None: a nullable boolean, not objects
+    if "cohesive_predicted" in results:
         results["cohesive_predicted"] = results["cohesive_predicted"].astype("boolean")
-    write_parquet(out / "results.parquet", results)
+    return results
+
+
+def long_series(series: dict[str, pd.DataFrame | None]) -> pd.DataFrame:
+    """Every case's time series stacked, case_id first (timeseries.parquet)."""
     frames = [f.assign(case_id=cid) for cid, f in series.items() if f is not None and len(f)]
     long = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame({"case_id": [], "t": []})
-    write_parquet(out / "timeseries.parquet", long[["case_id"] + [c for c in long.columns if c != "case_id"]])
+    return long[["case_id"] + [c for c in long.columns if c != "case_id"]]
