@@ -25,7 +25,14 @@ import numpy as np
 import pandas as pd
 
 from fluidsweep.analysis.bed import packing_fraction
-from fluidsweep.analysis.mixing import fit_mixing_rate, mixing_progress, segregation_intensity
+from fluidsweep.analysis.mixing import (
+    analytic_random_intensity,
+    fit_mixing_rate,
+    mixing_progress,
+    mixing_time,
+    random_intensity,
+    segregation_intensity,
+)
 from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
@@ -144,7 +151,12 @@ class Simulation:
         self.cp = self.material.contact_params()
         self.skin = n["neighbor_skin"] * 2.0 * p["radius"]
         wet = self.liquid is not None
-        self.bp = self.liquid.bridge_params() if wet else np.zeros(0)
+        # liquid.added_at = "gas": the bed settles dry (the dry kernel on the wet pair list) and
+        # the bridges form at the gas start, the end of settling (`_add_liquid`)
+        late = wet and scene["liquid"]["added_at"] == "gas"
+        self.wet_start_step = round(scene["run"]["settle_time"] / self.dt) if late else -1
+        self.bp = (self.liquid.bridge_params() if wet and self.state.step > self.wet_start_step
+                   else np.zeros(0))  # resumed at the wet start: formed again, to the same pairs
         self.hist_width = 4 if wet else 3
         self.reach = self.skin + (self.liquid.rupture_distance(p["radius"]) if wet else 0.0)
         self.search_code = SEARCHES.index(n["neighbor_search"])
@@ -184,11 +196,15 @@ class Simulation:
         s, gas = self.state, self.gas
         target = s.step + nsteps
         while True:
+            if self.liquid is not None and not self.bp.size and s.step >= self.wet_start_step:
+                self._add_liquid()
             if gas is not None and not gas.active and s.step >= self.gas_start_step:
                 self._gas_start()
             if s.step >= target:
                 return
             n = target - s.step
+            if not self.bp.size and self.liquid is not None:
+                n = min(n, self.wet_start_step - s.step)
             if gas is not None:
                 if gas.active:
                     n = min(n, gas.substeps - (s.step - self.gas_start_step) % gas.substeps)
@@ -197,6 +213,17 @@ class Simulation:
             self._dem_steps(n)
             if gas is not None and gas.active and (s.step - self.gas_start_step) % gas.substeps == 0:
                 self._gas_step()
+
+    def _add_liquid(self) -> None:
+        """liquid.added_at = "gas": switch to the wet kernel and bridge every listed pair whose
+        surface separation is at most S_o (liquid.min_separation), the asperity size below which
+        the model takes surfaces as touching (`forces.form_bridges`)."""
+        self.bp = self.liquid.bridge_params()
+        self._form_bridges(self.liquid.min_separation)
+
+    def _form_bridges(self, tolerance: float) -> None:
+        s = self.state
+        self.bridges_formed += forces.form_bridges(s.x, s.radius, s.pairs, s.hist, tolerance, s.n)
 
     def _make_gas(self, scene: Scene) -> GasPhase:
         return GasPhase(scene, self.dt)
@@ -343,6 +370,7 @@ def run(
         gas_state = read_gas_checkpoint(out / "checkpoint.h5")
         rows = json.loads(extra["timeseries"])
         carried = json.loads(extra["carried"])
+        carried["resumed_from_s"] = carried.get("resumed_from_s", []) + [state.time]
     else:
         if not isinstance(scene, Scene):
             scene = Scene.from_toml(scene)
@@ -357,6 +385,7 @@ def run(
         "scene_hash": scene.hash(),
         "effects": list(scene.effects),
         "ranks": comm.size,
+        "resumed_from_s": carried.get("resumed_from_s", []),  # simulated times of each resume
         "versions": _versions(),
     }
     if not resume and comm.root:
@@ -373,7 +402,8 @@ def run(
             sim = ParallelSimulation(scene, state, gas_state, comm)
         else:
             sim = Simulation(scene, state, gas_state)
-        for warning in sim.gas.warnings if sim.gas is not None else ():
+        summary["scene_warnings"] = scene.warnings
+        for warning in scene.warnings + (sim.gas.warnings if sim.gas is not None else []):
             if not quiet:
                 print(f"warning: {warning}", file=sys.stderr)
         result = _run_loop(sim, rd, rows, carried, quiet, progress_stream, until)
@@ -429,6 +459,8 @@ def _row(sim: Simulation, phase: str, max_overlap: float, coloured: bool) -> dic
         "n_contacts": sim.contacts,
         "max_overlap_ratio": max_overlap,
         "segregation_intensity": segregation_intensity(s.x, s.color) if coloured else math.nan,
+        # I_r of the bed as it is now (arrays in id order on any number of ranks)
+        "segregation_intensity_random": random_intensity(s.x, s.color) if coloured else math.nan,
     }
     if sim.liquid is not None:
         row["n_bridges"] = int(np.count_nonzero(s.hist[:, 3]))
@@ -438,19 +470,34 @@ def _row(sim: Simulation, phase: str, max_overlap: float, coloured: bool) -> dic
     return row
 
 
-def _mixing_summary(rows: list, settle_steps: int) -> dict:
-    """The mixing-rate fit over the rows from the gas start on (PHYSICS.md 10)."""
+def _mixing_summary(rows: list, settle_steps: int, colour_fraction: float) -> dict:
+    """The mixing measurements over the rows from the gas start on (PHYSICS.md 10): the first and
+    last measured intensity; I_r, the rms over those rows of each row's shuffled-colour intensity,
+    beside the analytic sqrt(p (1 - p) / 20); the fit with I_r fixed (and the free-asymptote fit as
+    a diagnostic); the mixing time to 90 % of the way to I_r and the mixing progress."""
     main = [r for r in rows if r["step"] >= settle_steps]
-    fit = fit_mixing_rate([r["t"] for r in main],
-                          [r.get("segregation_intensity", math.nan) for r in main])
+    t = np.array([r["t"] for r in main])
+    y = np.array([r.get("segregation_intensity", math.nan) for r in main])
+    measured = y[np.isfinite(y)]
+    shuffled = np.array([r.get("segregation_intensity_random", math.nan) for r in main])
+    shuffled = shuffled[np.isfinite(shuffled)]
+    i_r = float(np.sqrt(np.mean(shuffled**2))) if shuffled.size else math.nan
+    fit = fit_mixing_rate(t, y, i_r)
     return {
         "mixing_rate_per_s": fit["mixing_rate_per_s"],
         "mixing_rate_stderr": fit["mixing_rate_stderr"],
-        "segregation_intensity_initial": fit["intensity_initial"],
-        "segregation_intensity_final": fit["intensity_final"],
+        "segregation_intensity_first": float(measured[0]) if measured.size else math.nan,
+        "segregation_intensity_last": float(measured[-1]) if measured.size else math.nan,
+        "segregation_intensity_fit_initial": fit["intensity_fit_initial"],
+        "segregation_intensity_fit_asymptote": fit["intensity_fit_asymptote"],
+        "segregation_intensity_random": i_r,
+        "segregation_intensity_random_analytic": analytic_random_intensity(colour_fraction),
+        "mixing_time_s": mixing_time(t, y, i_r),
+        "mixing_free_fit_rate_per_s": fit["free_fit_rate_per_s"],
+        "mixing_free_fit_asymptote": fit["free_fit_asymptote"],
         "mixing_fit_status": fit["status"],
         "mixing_fit_reason": fit["reason"],
-        "mixing_progress": mixing_progress([r.get("segregation_intensity", math.nan) for r in main]),
+        "mixing_progress": mixing_progress(y, i_r) if math.isfinite(i_r) else None,
     }
 
 
@@ -494,6 +541,7 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
             "max_overlap_ratio": worst_run,
             "bridges_formed": formed0 + sim.bridges_formed,
             "bridges_ruptured": ruptured0 + sim.bridges_ruptured,
+            "resumed_from_s": carried.get("resumed_from_s", []),
             **_gas_counters(sim, carried),
             "wall_time_s": carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0,
         }
@@ -547,7 +595,7 @@ def _run_loop(sim: Simulation, rd: _RunDir, rows: list, carried: dict, quiet, st
     if s.n:
         result["packing_fraction"] = packing_fraction(s.x, s.radius, sim.hi)
         result["bed_void_fraction"] = 1.0 - result["packing_fraction"]
-    result.update(_mixing_summary(rows, settle_steps))
+    result.update(_mixing_summary(rows, settle_steps, float(s.color.mean()) if s.n else 0.0))
     if sim.gas is not None:
         result.update(_gas_counters(sim, carried))
         result.update(_pressure_summary(rows, settle_steps * sim.dt + scene["gas"]["startup_time"]))

@@ -139,6 +139,9 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "bridge_volume": (NUMBER, 1e-3, _bridge_volume, "bridge volume over R^3 (Vhat)"),
         "contact_angle": (NUMBER, 0.0, _contact_angle, "contact angle theta, rad"),
         "min_separation": (NUMBER, 1e-6, _positive, "asperity size S_o flooring h in lubrication, m"),
+        "added_at": (str, "start", _choice("start", "gas"),
+                     '"start": wet from t = 0; "gas": poured and settled dry, bridged at the gas '
+                     "start at every pair within S_o of contact"),
     },
     "numerics": {
         "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
@@ -438,6 +441,18 @@ class Scene:
         if "gas" in self.data:
             out.append("gas")
         return tuple(out)
+
+    @property
+    def warnings(self) -> list[str]:
+        """Cautions about a runnable scene, for the user to read (PHYSICS.md 5)."""
+        q = self.data["liquid"]
+        if "bridges" in self.effects and q["contact_angle"] > 0:
+            return [f"liquid.contact_angle = {q['contact_angle']:g} rad: the theta^2 term of the "
+                    "capillary fit's B (Mikami et al. 1998, as printed in the thesis) may be "
+                    "mistranscribed; with it the force at contact grows with theta for Vhat below "
+                    "about 0.06, above Fisher's limit 2 pi R gamma. Check it before trusting a "
+                    "contact angle > 0"]
+        return []
 
     def to_dict(self) -> dict[str, Any]:
         return _thaw(self.data)

@@ -335,3 +335,14 @@ def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, 
             who = i
         contacts += 1
     return worst, who, contacts
+
+
+def form_bridges(x, radius, pairs, hist, tolerance, n_own) -> int:
+    """Bridge (hist[p, 3] = 1) every listed pair whose surface separation h = |x_a - x_b| - R_a - R_b
+    is at most `tolerance`: the liquid added to a bed at rest (liquid.added_at = "gas").
+    Returns the bridges formed, counted over owned first particles as in `pair_forces_wet`."""
+    d = x[pairs[:, 0]] - x[pairs[:, 1]]
+    h = np.sqrt((d * d).sum(axis=1)) - radius[pairs[:, 0]] - radius[pairs[:, 1]]
+    new = (h <= tolerance) & (hist[:, 3] == 0.0)
+    hist[new, 3] = 1.0
+    return int(np.count_nonzero(new & (pairs[:, 0] < n_own)))

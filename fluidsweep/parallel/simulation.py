@@ -184,6 +184,11 @@ class ParallelSimulation(Simulation):
         self._local_counts[:] = contacts, formed, 0
         self.max_overlap = max(self.max_overlap, worst)
 
+    def _form_bridges(self, tolerance: float) -> None:
+        a = self.all
+        self._local_counts[1] += forces.form_bridges(a["x"], a["radius"], self.pairs, self.hist,
+                                                     tolerance, self.n_own)
+
     def _refresh_ghosts(self) -> None:
         """The forward exchange: the owners' x, v, w into their ghosts on the neighbours."""
         a = self.all
