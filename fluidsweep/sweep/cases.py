@@ -45,6 +45,16 @@ def is_complete(directory: Path, case_id: str, ranks: int | None = None) -> bool
     return ok and (ranks is None or summary.get("ranks") == ranks)
 
 
+def resumable(directory: Path, case_id: str) -> bool:
+    """True when an earlier attempt of this very scene (its summary's scene_hash is case_id)
+    left directory/checkpoint.h5 and did not finish ("ok"): killed, timed out or its job ended.
+    A run started afresh deletes the old checkpoint before it writes its summary, so a checkpoint
+    beside a summary of this hash is this scene's."""
+    summary = read_summary(directory)
+    return (bool(summary) and summary.get("scene_hash") == case_id and summary.get("status") != OK
+            and (directory / "checkpoint.h5").is_file())
+
+
 def prepare(out: str | Path, case: Case) -> Path:
     """Create the case directory with its scene.toml and case.json (the swept values)."""
     directory = case_dir(out, case.case_id)
@@ -70,9 +80,14 @@ class Task:
         return Path(self.directory) / "run.log"
 
     def command(self) -> list[str]:
-        """`fluidsweep run <case>/scene.toml --out <case> --quiet`, under the MPI launcher if ranks > 1."""
+        """`fluidsweep run <case>/scene.toml --out <case> --quiet`, or `fluidsweep run --resume
+        <case> --quiet` where an interrupted attempt of this scene left a checkpoint
+        (`resumable`); under the MPI launcher if ranks > 1."""
         run = [sys.executable, "-m", "fluidsweep.cli", "run"]
-        run += [str(Path(self.directory) / "scene.toml"), "--out", self.directory, "--quiet"]
+        if resumable(Path(self.directory), self.case_id):
+            run += ["--resume", self.directory, "--quiet"]
+        else:
+            run += [str(Path(self.directory) / "scene.toml"), "--out", self.directory, "--quiet"]
         if self.ranks == 1:
             return run
         if self.mpiexec:
