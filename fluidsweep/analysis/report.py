@@ -293,10 +293,10 @@ def _segregation(cases: pd.DataFrame, timeseries: pd.DataFrame, labels, colour_o
         }
         rate = float(case["mixing_rate_per_s"])
         if math.isfinite(rate):
-            i0, i_inf = (
-                float(case["segregation_intensity_fit_initial"]),
-                float(case["segregation_intensity_fit_asymptote"]),
-            )
+            # results.parquet before issue 13 had the fitted values under the old names
+            i0 = case.get("segregation_intensity_fit_initial", case.get("segregation_intensity_initial"))
+            i_inf = case.get("segregation_intensity_fit_asymptote", case.get("segregation_intensity_final"))
+            i0, i_inf = float(i0), float(i_inf)
             tt = np.linspace(t[0], t[-1], 200)
             (fit,) = ax.plot(
                 tt, i_inf + (i0 - i_inf) * np.exp(-rate * (tt - t[0])), "--", color=colour, lw=0.8
@@ -726,7 +726,10 @@ def summary_markdown(root, results, drawn, umf, umf_note, start_up, source, mixi
     from fluidsweep.sweep.derived import mixing_table
 
     if mixing is None:
-        mixing = mixing_table(results)
+        try:
+            mixing = mixing_table(results)
+        except KeyError:  # a results table older than mixing.parquet: only the cases' own columns
+            mixing = results.assign(mixing_rate_rel_dry=math.nan)
     ok = ok_cases(results)
     text = [
         f"# Report of the study in `{root}`",
@@ -784,7 +787,7 @@ def summary_markdown(root, results, drawn, umf, umf_note, start_up, source, mixi
                 "Every ok case (the study's mixing.parquet); mixing_rate_rel_dry is k over the dry k at "
                 "the same velocity, with its propagated standard error.",
                 "",
-                markdown_table(table[columns]),
+                markdown_table(table[[c for c in columns if c in table]]),
             ]
             if data["omitted"]:
                 text += ["", f"Wet cases without a fitted rate, not drawn: {', '.join(data['omitted'])}."]
