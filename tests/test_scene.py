@@ -500,3 +500,19 @@ def test_thesis_bed_lattice_fits_the_box():
     assert np.all(x[:, :2] >= R) and np.all(x[:, 0] <= 0.030 - R) and np.all(x[:, 1] <= 0.510 - R)
     nearest = cKDTree(x).query(x, k=2)[0][:, 1]
     assert nearest.min() > 2 * R  # the lattice perturbation keeps every pair apart
+
+
+def test_added_at_is_start_or_gas():
+    assert Scene.from_toml("test-bed")["liquid"]["added_at"] == "start"
+    assert Scene.from_toml("test-bed", {"liquid.added_at": "gas"})["liquid"]["added_at"] == "gas"
+    with pytest.raises(SceneError, match="liquid.added_at = 'pour'"):
+        Scene.from_toml("test-bed", {"liquid.added_at": "pour"})
+
+
+def test_a_wet_scene_with_a_contact_angle_warns_of_the_printed_b():
+    # PHYSICS.md 5: the theta^2 term of B may be mistranscribed; only wet scenes with theta > 0
+    wet = {"liquid.surface_tension": 0.02}
+    assert Scene.from_toml("test-bed", wet).warnings == []
+    assert Scene.from_toml("test-bed", {"liquid.contact_angle": 0.5}).warnings == []  # dry
+    (warning,) = Scene.from_toml("test-bed", {**wet, "liquid.contact_angle": 0.5}).warnings
+    assert "contact_angle = 0.5" in warning and "mistranscribed" in warning
