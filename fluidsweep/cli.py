@@ -25,6 +25,7 @@ BENCHES = {
     "gas": ("gas", "pressure-drop change and cost of the gas grid, substeps and SIMPLE tolerance"),
     "cohesion": ("cohesion", "a released column dry and wet against the granular Bond number (Fig 4.1)"),
     "wet-collision": ("wet_collision", "critical speed of a bridged head-on pair beside the energy balance"),
+    "coupled": ("coupled", "wall time per simulated second with the gas (SIMPLE, PISO) against DEM alone"),
     "scaling": ("scaling", "strong scaling of a fluidised bed on 1 and 2 MPI ranks; bytes per step"),
 }
 

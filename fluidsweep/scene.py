@@ -148,6 +148,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "dt_safety": (NUMBER, 0.2, _fraction, "fraction of the stability bound used by auto dt"),
         "stiffness_scale": (NUMBER, 1.0, _positive, "factor on E (softening); auto dt follows"),
         "gas_substeps": (int, 1, _positive, "DEM steps per gas step"),
+        "gas_algorithm": (str, "simple", _choice("simple", "piso"),
+                          '"simple": outer iterations to gas_tolerance; "piso": one momentum '
+                          "predictor and gas_piso_correctors pressure corrections per gas step"),
+        "gas_piso_correctors": (int, 2, _positive, "PISO pressure corrections per gas step"),
         "gas_tolerance": (NUMBER, 1e-6, _positive, "SIMPLE stops when its normalised residuals are below"),
         "gas_max_iterations": (int, 200, _positive, "SIMPLE iterations per gas step at most"),
         "gas_relaxation_velocity": (NUMBER, 0.7, _fraction, "SIMPLE under-relaxation of the velocities"),

@@ -213,6 +213,7 @@ def test_pressure_solver_reuses_its_factor_and_keeps_the_direct_answer():
     iterations, so its answer is the direct one to about cond(A) 1e-10 (the check allows 1e-7 of
     max |p'|); a matrix 10x away takes more than MAX_CG iterations and is factorised afresh."""
     from fluidsweep.gas.linear import (
+        MAX_CG,
         PressureSolver,
         band_cholesky,
         band_multiply,
@@ -242,9 +243,69 @@ def test_pressure_solver_reuses_its_factor_and_keeps_the_direct_answer():
     near = tuple(c * (1 + 0.01 * rng.uniform(-1, 1, c.shape)) for c in (c_x, c_y))
     got = solver.solve(*near, rhs)
     direct = band_solve(band_cholesky(pressure_matrix(*near)), b)
-    assert solver.factorisations == 1 and 0 < solver.cg_iterations <= PressureSolver.MAX_CG
+    assert solver.factorisations == 1 and 0 < solver.cg_iterations <= MAX_CG
     assert np.abs(got.ravel()[:-1] - direct).max() < 1e-7 * np.abs(direct).max()
     far = system(10.0)
     far = (far[0] * rng.uniform(0.1, 10, far[0].shape), far[1] * rng.uniform(0.1, 10, far[1].shape))
     solver.solve(*far, rhs)
     assert solver.factorisations == 2
+
+
+PISO = SimpleControls(algorithm="piso", correctors=2)
+
+
+def test_piso_marches_to_the_steady_poiseuille_solution(channels):
+    """PISO (one predictor, two corrections a step) has the discrete steady equations as its fixed
+    point: marched from plug flow in steps of 2 s (the viscous time rho W^2 / mu is 6.8 s), it ends
+    on the SIMPLE steady profile to 1e-6 of u_max (the march's remaining transient after 400 s,
+    decaying at about pi^2 mu / (rho W^2) = 1.4 /s, is far below that) and within the same 1 % of
+    the parabola; every step's mass residual after its last correction is round-off."""
+    grid = Grid(20, 60, W, 3 * W, DEPTH)
+    state = GasState.new(grid, 1.0, U)
+    props = GasProperties(RHO, MU, U, 0.0)
+    worst = 0.0
+    for _ in range(200):
+        report = step(grid, state, 2.0, props, np.ones((grid.ny, grid.nx)), controls=PISO)
+        worst = max(worst, report.mass_residual)
+    assert report.converged and worst < 1e-9
+    _, steady = channels[20]
+    assert np.abs(state.uy - steady.uy).max() < 1e-6 * 1.5 * U
+    assert profile_error(grid, state) < 0.01
+
+
+@pytest.mark.parametrize("u_in", [0.1, 0.6])
+def test_piso_fixed_bed_pressure_gradient_is_ergun(u_in):
+    """As the SIMPLE test above, marched in steps of 1 ms: the drag relaxes the gas in rho eps / K
+    (below 0.1 ms), so after 50 steps the column is steady to round-off and its gradient is Ergun's
+    plus the gas head, to 1 %."""
+    d, e, g = 1e-3, 0.45, 9.81
+    grid = Grid(10, 34, 0.03, 0.1, DEPTH)
+    beta = 150 * (1 - e) ** 2 / e * MU / d**2 + 1.75 * (1 - e) * RHO * (u_in / e) / d
+    state = GasState.new(grid, e, u_in)
+    for _ in range(50):
+        report = step(grid, state, 1e-3, GasProperties(RHO, MU, u_in, g), np.full((34, 10), e),
+                      K_x=np.full((34, 11), beta), K_y=np.full((35, 10), beta), controls=PISO)
+    assert report.converged, report.message
+    ergun = 150 * MU * (1 - e) ** 2 / (e**3 * d**2) * u_in + 1.75 * RHO * (1 - e) / (e**3 * d) * u_in**2
+    gradient = pressure_drop(grid, state) / grid.height
+    assert gradient / (ergun + RHO * g) == pytest.approx(1.0, rel=0.01)
+
+
+def test_piso_approaches_backward_euler_as_the_step_shrinks():
+    """The channel's start-up from plug flow over 0.2 s, by PISO and by SIMPLE converged to 1e-10
+    (backward Euler exactly): PISO's splitting error is at least first order in dt, so a step 5
+    times shorter cuts the largest u_y difference at least 4 times (measured 10.6: 0.86 % and
+    0.081 % of u_max at dt = 10 ms and 2 ms, Courant numbers 0.02 and 0.004, largest just below the
+    outlet)."""
+    grid = Grid(20, 60, W, 3 * W, DEPTH)
+    props = GasProperties(RHO, MU, U, 0.0)
+    errors = []
+    for dt in (1e-2, 2e-3):
+        states = {}
+        for name, controls in (("simple", SimpleControls(tol=1e-10, max_iter=500)), ("piso", PISO)):
+            s = GasState.new(grid, 1.0, U)
+            for _ in range(round(0.2 / dt)):
+                step(grid, s, dt, props, np.ones((grid.ny, grid.nx)), controls=controls)
+            states[name] = s
+        errors.append(np.abs(states["piso"].uy - states["simple"].uy).max() / (1.5 * U))
+    assert errors[0] < 0.02 and errors[1] < errors[0] / 4, errors

@@ -2,13 +2,9 @@
 serial `solver.step`, on 1 rank in this process (`SerialComm`, the path `mpiexec -n 1` takes too)
 and on K = 2..4 ranks under mpiexec (oversubscribed on two cores) through tests/mpi_gas_case.py.
 
-Bounds asserted (the module docstring's contract): p, u_x, u_y, the SIMPLE iteration counts and the
-mass residuals are bit-identical to the serial step's on any K (every field-changing operation is the
-serial one on the same operands; the global sums that enter the fields are taken on gathered
-whole-grid arrays); the momentum residuals are sums of per-rank partial sums, so they may differ in
-the last bits: relative difference at most 1e-12 (recursive summation of n <= 480 positive terms
-per component in another grouping errs by at most n u = 5e-14 of the sum, u = 1.1e-16, and the
-residual is a ratio of two such sums); measured 2e-15. Every halo entry equals the owner's value.
+Bound asserted (the module docstring's contract): p, u_x, u_y, the SIMPLE iteration counts and the
+residual histories (mass, u_x, u_y) are bit-identical to the serial step's on any K, because every
+global sum is taken in row order on both sides. Every halo entry equals the owner's value.
 
 The deposition onto the slabs is tested in the coupled runs of tests/test_parallel.py.
 """
@@ -37,9 +33,7 @@ def serial():
 def assert_same_as_serial(res: dict, ref: dict, label: str):
     for name in ("p", "ux", "uy", "iterations"):
         np.testing.assert_array_equal(res[name], ref[name], err_msg=f"{label}: {name}")
-    hist, ref_hist = res["history"], ref["history"]
-    np.testing.assert_array_equal(hist[:, 0], ref_hist[:, 0], err_msg=f"{label}: mass residuals")
-    np.testing.assert_allclose(hist[:, 1:], ref_hist[:, 1:], rtol=1e-12, atol=0, err_msg=f"{label}: momentum")
+    np.testing.assert_array_equal(res["history"], ref["history"], err_msg=f"{label}: residuals")
 
 
 def test_one_slab_is_the_serial_step(serial):

@@ -30,7 +30,8 @@ class GasPhase:
         self.props = GasProperties(g["density"], g["viscosity"], g["inlet_velocity"], d["gravity"])
         self.controls = SimpleControls(
             alpha_u=n["gas_relaxation_velocity"], alpha_p=n["gas_relaxation_pressure"],
-            tol=n["gas_tolerance"], max_iter=n["gas_max_iterations"])
+            tol=n["gas_tolerance"], max_iter=n["gas_max_iterations"], algorithm=n["gas_algorithm"],
+            correctors=n["gas_piso_correctors"])
         self.substeps = n["gas_substeps"]
         self.dt = self.substeps * dem_dt
         self.law = DRAG_LAWS.index(g["drag"])

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,7 @@ class Grid:
         return np.arange(self.ny + 1) * self.dy
 
 
+@njit(cache=True)
 def x_face_average(c: np.ndarray) -> np.ndarray:
     """A cell-centred field (ny, nx) on the x faces (ny, nx+1): the mean of the two neighbours, the
     adjacent cell's value on the side walls."""
@@ -67,6 +69,7 @@ def x_face_average(c: np.ndarray) -> np.ndarray:
     return f
 
 
+@njit(cache=True)
 def y_face_average(c: np.ndarray) -> np.ndarray:
     """A cell-centred field (ny, nx) on the y faces (ny+1, nx): the mean of the two neighbours, the
     adjacent cell's value on the inlet and outlet."""

@@ -49,13 +49,14 @@ def rb_half_sweep(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1, colour):
 
 
 @njit(cache=True, error_model="numpy")
-def residual_sums(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1):
-    """(sum |a_p u_P - sum a_nb u_nb - b|, sum |a_p u_P| + sum |b|) over the block, as in
-    `rb_gauss_seidel`: the absolute residual and the scale it is normalised by."""
+def residual_rows(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1, res, scale):
+    """Per row j of the block, as in `rb_gauss_seidel`: res[j] = sum_i |a_p u_P - sum a_nb u_nb - b|
+    and scale[j] = sum_i |a_p u_P| + |b|, the absolute residual and the scale it is normalised by.
+    Rows outside [j0, j1) are left as they are (zeros from the caller)."""
     m, n = u.shape
-    res = 0.0
-    scale = 0.0
     for j in range(j0, j1):
+        r = 0.0
+        sc = 0.0
         for i in range(i0, i1):
             acc = b[j, i]
             if i + 1 < n:
@@ -66,9 +67,29 @@ def residual_sums(u, a_e, a_w, a_n, a_s, a_p, b, j0, j1, i0, i1):
                 acc += a_n[j, i] * u[j + 1, i]
             if j > 0:
                 acc += a_s[j, i] * u[j - 1, i]
-            res += abs(a_p[j, i] * u[j, i] - acc)
-            scale += abs(a_p[j, i] * u[j, i]) + abs(b[j, i])
-    return res, scale
+            r += abs(a_p[j, i] * u[j, i] - acc)
+            sc += abs(a_p[j, i] * u[j, i]) + abs(b[j, i])
+        res[j] = r
+        scale[j] = sc
+
+
+@njit(cache=True, error_model="numpy")
+def row_order_sum(a):
+    """Sum of a 1-D or 2-D array, each row left to right and then the row sums bottom to top: the
+    order every global sum of the gas takes, so that K row slabs that gather per-row partial sums
+    reproduce the serial bits."""
+    if a.ndim == 1:
+        total = 0.0
+        for k in range(a.shape[0]):
+            total += a[k]
+        return total
+    total = 0.0
+    for j in range(a.shape[0]):
+        r = 0.0
+        for i in range(a.shape[1]):
+            r += a[j, i]
+        total += r
+    return total
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,33 +202,56 @@ def preconditioned_cg(lb, factor, b, rtol, max_iter):
     return x, max_iter, False
 
 
-class PressureSolver:
-    """The p' solves of one gas step (eq 3-30). The first factorises the matrix (banded Cholesky)
-    and solves directly; the matrix then changes only a little from one SIMPLE iteration to the
-    next, so later solves run conjugate gradients preconditioned with that factor, to |r| <=
-    RTOL |b'| (a few band solves instead of a factorisation, which costs bw / 4 of them), and
-    factorise afresh when CG needs more than MAX_CG iterations. Deterministic: the same sequence of
-    systems gives the same bits, so the serial step and the slab step (`parallel.gas_slabs`) agree.
+RTOL = 1e-10  # CG stops at |r| <= RTOL |b'|
+MAX_CG = 8  # CG iterations before the factor is renewed
+
+
+@njit(cache=True, error_model="numpy")
+def pressure_solve(c_x, c_y, rhs, factor):
+    """One p' solve of a gas step (eq 3-30): (p' (ny, nx) with p' = 0 in the last cell, the factor
+    to keep, CG iterations taken, whether it factorised).
+
+    The first solve of a step (factor of 0 rows) factorises the matrix (banded Cholesky) and solves
+    directly; the matrix then changes only a little from one SIMPLE iteration to the next, so later
+    solves run conjugate gradients preconditioned with that factor, to |r| <= RTOL |b'| (a few band
+    solves instead of a factorisation, which costs bw / 4 of them), and factorise afresh when CG
+    needs more than MAX_CG iterations. Deterministic: the same systems give the same bits, so the
+    serial step and the slab step (`parallel.gas_slabs`) agree.
     """
+    ny, nx = rhs.shape
+    lb = pressure_matrix(c_x, c_y)
+    n = lb.shape[0]
+    b = np.empty(n)
+    for k in range(n):
+        b[k] = rhs[k // nx, k % nx]
+    its = 0
+    solved = False
+    x = b
+    if factor.shape[0] == n:
+        x, its, solved = preconditioned_cg(lb, factor, b, RTOL, MAX_CG)
+    factorised = not solved
+    if factorised:
+        factor = band_cholesky(lb)
+        x = band_solve(factor, b)
+    p = np.zeros((ny, nx))
+    for k in range(n):
+        p[k // nx, k % nx] = x[k]
+    return p, factor, its, factorised
 
-    RTOL = 1e-10
-    MAX_CG = 8
 
-    def __init__(self):
-        self.factor = None
+class PressureSolver:
+    """The p' solves of one gas step from Python (`pressure_solve`, its factor kept between calls),
+    for the slab step of `parallel.gas_slabs`; the serial step keeps its factor inside
+    `solver.simple_kernel`."""
+
+    def __init__(self, nx: int = 1):
+        self.factor = np.zeros((0, nx + 1))
         self.factorisations = 0
         self.cg_iterations = 0
 
     def solve(self, c_x, c_y, rhs):
         """p' (ny, nx) for the face coefficients c_x, c_y and b' = rhs (ny, nx); p' = 0 in the last cell."""
-        ny, nx = rhs.shape
-        lb = pressure_matrix(c_x, c_y)
-        b = np.ascontiguousarray(rhs).ravel()[:-1].copy()
-        if self.factor is not None:
-            x, its, ok = preconditioned_cg(lb, self.factor, b, self.RTOL, self.MAX_CG)
-            self.cg_iterations += its
-            if ok:
-                return np.append(x, 0.0).reshape(ny, nx)
-        self.factor = band_cholesky(lb)
-        self.factorisations += 1
-        return np.append(band_solve(self.factor, b), 0.0).reshape(ny, nx)
+        p, self.factor, its, factorised = pressure_solve(c_x, c_y, np.ascontiguousarray(rhs), self.factor)
+        self.cg_iterations += its
+        self.factorisations += factorised
+        return p

@@ -49,7 +49,7 @@ import numpy as np
 from numba import njit
 
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
-from fluidsweep.gas.linear import PressureSolver, rb_gauss_seidel, residual_sums
+from fluidsweep.gas.linear import pressure_solve, rb_gauss_seidel, residual_rows, row_order_sum
 
 
 class GasNotConverged(RuntimeError):
@@ -76,12 +76,16 @@ class SimpleControls:
     max_iter: int = 200
     momentum_sweeps: int = 4  # red-black Gauss-Seidel sweeps per component per SIMPLE iteration
     raise_on_failure: bool = False
+    algorithm: str = "simple"  # "simple" (outer iterations) or "piso" (one predictor, correctors)
+    correctors: int = 2  # PISO pressure corrections per gas step
 
     def __post_init__(self):
         if not (0 < self.alpha_u <= 1 and 0 < self.alpha_p <= 1):
             raise ValueError("under-relaxation factors must lie in (0, 1]")
-        if self.tol <= 0 or self.max_iter < 1 or self.momentum_sweeps < 1:
-            raise ValueError("tol must be positive, max_iter and momentum_sweeps at least 1")
+        if self.tol <= 0 or self.max_iter < 1 or self.momentum_sweeps < 1 or self.correctors < 1:
+            raise ValueError("tol must be positive, max_iter, momentum_sweeps and correctors at least 1")
+        if self.algorithm not in ("simple", "piso"):
+            raise ValueError(f'gas algorithm must be "simple" or "piso", got {self.algorithm!r}')
 
 
 @dataclass
@@ -209,6 +213,233 @@ def _field(a, shape, name):
     return a
 
 
+@njit(cache=True, error_model="numpy")
+def outlet_velocity(uy, out_area, outflow):
+    """Zero-gradient outlet (module docstring): uy[-1] = uy[-2] shifted uniformly so that the
+    outflow through the top faces (area out_area each) is `outflow` (m^3/s)."""
+    nx = uy.shape[1]
+    top = uy.shape[0] - 1
+    flow = 0.0
+    area = 0.0
+    for i in range(nx):
+        flow += out_area[i] * uy[top - 1, i]
+        area += out_area[i]
+    shift = (outflow - flow) / area
+    for i in range(nx):
+        uy[top, i] = uy[top - 1, i] + shift
+
+
+@njit(cache=True, error_model="numpy")
+def boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol, section):
+    """Walls u_x = 0 and inlet eps_f u_y = U set in the fields; returns the outlet's volume flow
+    (inflow minus d(gas volume)/dt: the global mass balance, m^3/s), the outlet faces' areas
+    eps_f A and the flux scale of the mass residual (module docstring). section = W T."""
+    ny, nx = eps.shape
+    for j in range(ny):
+        ux[j, 0] = 0.0
+        ux[j, nx] = 0.0
+    for i in range(nx):
+        uy[0, i] = inlet / ey[0, i]
+    d_eps = eps - eps_old
+    inflow = inlet * section
+    outflow = inflow - row_order_sum(d_eps) * vol * inv_dt
+    flux_ref = rho * max(abs(inflow), row_order_sum(np.abs(d_eps)) * vol * inv_dt, 1e-300)
+    return outflow, ey[ny] * ay, flux_ref
+
+
+@njit(cache=True, error_model="numpy")
+def add_pressure_force(bx, by, p, ex, ey, ax, ay):
+    """The pressure force -eps_f (p_N - p_P) A of eq 2-28 added to the momentum sources."""
+    ny, nx = p.shape
+    for j in range(ny):
+        for i in range(1, nx):
+            bx[j, i] += ex[j, i] * (p[j, i - 1] - p[j, i]) * ax
+    for j in range(1, ny):
+        for i in range(nx):
+            by[j, i] += ey[j, i] * (p[j - 1, i] - p[j, i]) * ay
+
+
+@njit(cache=True, error_model="numpy")
+def correction_factors(d_x, d_y, ex, ey, apx, apy, ax, ay):
+    """d = eps_f A / a_P of the velocity correction u' = d (p'_P - p'_N) (eqs 3-26 to 3-29) on the
+    interior faces."""
+    ny, nx = ex.shape[0], ey.shape[1]
+    for j in range(ny):
+        for i in range(1, nx):
+            d_x[j, i] = ex[j, i] * ax / apx[j, i]
+    for j in range(1, ny):
+        for i in range(nx):
+            d_y[j, i] = ey[j, i] * ay / apy[j, i]
+
+
+@njit(cache=True, error_model="numpy")
+def simple_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
+                  inlet, dx, dy, depth, width, alpha_u, alpha_p, tol, max_iter, sweeps, history):
+    """The SIMPLE iterations of one gas step (module docstring), compiled whole: ux, uy, p are the
+    first guesses and are overwritten with the result; history (max_iter, 3) gets the normalised
+    residuals (mass, u_x, u_y) of each iteration.
+
+    Returns (iterations, converged, finite). Every global sum is `linear.row_order_sum` (rows, then
+    row sums in order), so a slab step that gathers per-row sums has these bits.
+    """
+    ny, nx = eps.shape
+    ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
+    ex, ey = x_face_average(eps), y_face_average(eps)
+    ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
+    outflow, out_area, flux_ref = boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol,
+                                                  width * depth)
+    rows_x = np.zeros((2, ny))
+    rows_y = np.zeros((2, ny + 1))
+    factor = np.zeros((0, nx + 1))
+    d_x = np.zeros((ny, nx + 1))
+    d_y = np.zeros((ny + 1, nx))
+    it = 0
+    r_mass = r_x = r_y = 0.0
+    for it in range(1, max_iter + 1):
+        fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
+        ae_x, aw_x, an_x, as_x, ap_x, bx = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu,
+                                                           rho * inv_dt, dx, dy, depth)
+        ae_y, aw_y, an_y, as_y, ap_y, by = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu,
+                                                           rho * inv_dt, g_rho, dx, dy, depth)
+        add_pressure_force(bx, by, p, ex, ey, ax, ay)
+        residual_rows(ux, ae_x, aw_x, an_x, as_x, ap_x, bx, 0, ny, 1, nx, rows_x[0], rows_x[1])
+        residual_rows(uy, ae_y, aw_y, an_y, as_y, ap_y, by, 1, ny, 0, nx, rows_y[0], rows_y[1])
+        res_x, scale_x = row_order_sum(rows_x[0]), row_order_sum(rows_x[1])
+        res_y, scale_y = row_order_sum(rows_y[0]), row_order_sum(rows_y[1])
+        scale = max(scale_x + scale_y, 1e-300)
+
+        # Momentum, under-relaxed: (a_P/alpha) u = sum a_nb u_nb + b + (1 - alpha) (a_P/alpha) u_prev.
+        apx, apy = ap_x / alpha_u, ap_y / alpha_u
+        rb_gauss_seidel(ux, ae_x, aw_x, an_x, as_x, apx, bx + (1 - alpha_u) * apx * ux, 0, ny, 1, nx, sweeps)
+        rb_gauss_seidel(uy, ae_y, aw_y, an_y, as_y, apy, by + (1 - alpha_u) * apy * uy, 1, ny, 0, nx, sweeps)
+        outlet_velocity(uy, out_area, outflow)
+
+        # Pressure correction (eqs 3-26 to 3-36): u' = d (p'_P - p'_N), d = eps_f A / (a_P/alpha).
+        correction_factors(d_x, d_y, ex, ey, apx, apy, ax, ay)
+        fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
+        imbalance = mass_imbalance(fx, fy, eps, eps_old, rho * inv_dt, vol)
+        flux_scale = max(flux_ref, rho * np.max(np.abs(ey * uy)) * width * depth)
+        r_mass = row_order_sum(np.abs(imbalance)) / flux_scale
+        r_x, r_y = res_x / scale, res_y / scale
+        history[it - 1, 0] = r_mass
+        history[it - 1, 1] = r_x
+        history[it - 1, 2] = r_y
+        p_corr, factor, _, _ = pressure_solve(rho * ex * ax * d_x, rho * ey * ay * d_y, -imbalance, factor)
+        if not (np.isfinite(r_mass) and np.isfinite(r_x) and np.isfinite(r_y)
+                and np.all(np.isfinite(p_corr))):
+            return it, False, False
+        for j in range(ny):
+            for i in range(1, nx):
+                ux[j, i] += d_x[j, i] * (p_corr[j, i - 1] - p_corr[j, i])
+        for j in range(1, ny):
+            for i in range(nx):
+                uy[j, i] += d_y[j, i] * (p_corr[j - 1, i] - p_corr[j, i])
+        p += alpha_p * p_corr
+        p -= row_order_sum(p[ny - 1]) / nx
+        if max(r_mass, r_x, r_y) < tol:
+            return it, True, True
+    return it, False, True
+
+
+@njit(cache=True, error_model="numpy")
+def piso_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
+                inlet, dx, dy, depth, width, correctors, sweeps, history):
+    """One gas step by PISO (Issa 1986), compiled whole: a momentum predictor with the coefficients
+    of the old velocities and the old pressure (no under-relaxation), then `correctors` pressure
+    corrections. The first is SIMPLE's (u' = d grad p', d = eps_f A / a_P); each later one first
+    adds the neighbour part that the first one dropped, sum a_nb du_nb / a_P with du the previous
+    correction, then corrects the mass balance again. All corrections share one p' matrix (d does
+    not change), so one factorisation serves the step.
+
+    ux, uy, p are overwritten with the result; history (correctors + 1, 3) gets the normalised mass
+    residual before each correction and after the last, and in its last row the momentum residuals
+    of the final fields in the predictor's equations (the splitting error). Returns
+    (correctors, converged, finite); converged: the final mass residual is below 1e-9 (the p' solve's
+    precision), which fails only when the p' solve does.
+    """
+    ny, nx = eps.shape
+    ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
+    ex, ey = x_face_average(eps), y_face_average(eps)
+    ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
+    outflow, out_area, flux_ref = boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol,
+                                                  width * depth)
+
+    fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
+    ae_x, aw_x, an_x, as_x, ap_x, b0x = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu,
+                                                        rho * inv_dt, dx, dy, depth)
+    ae_y, aw_y, an_y, as_y, ap_y, b0y = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu,
+                                                        rho * inv_dt, g_rho, dx, dy, depth)
+    bx, by = b0x.copy(), b0y.copy()
+    add_pressure_force(bx, by, p, ex, ey, ax, ay)
+    rb_gauss_seidel(ux, ae_x, aw_x, an_x, as_x, ap_x, bx, 0, ny, 1, nx, sweeps)
+    rb_gauss_seidel(uy, ae_y, aw_y, an_y, as_y, ap_y, by, 1, ny, 0, nx, sweeps)
+
+    d_x = np.zeros((ny, nx + 1))
+    d_y = np.zeros((ny + 1, nx))
+    correction_factors(d_x, d_y, ex, ey, ap_x, ap_y, ax, ay)
+    c_x, c_y = rho * ex * ax * d_x, rho * ey * ay * d_y
+    factor = np.zeros((0, nx + 1))
+    du_x, nb_x = np.zeros((ny, nx + 1)), np.zeros((ny, nx + 1))
+    du_y, nb_y = np.zeros((ny + 1, nx)), np.zeros((ny + 1, nx))
+    for c in range(correctors + 1):
+        if 0 < c < correctors:  # the neighbour part of the previous correction du (Jacobi)
+            for j in range(ny):
+                for i in range(1, nx):
+                    acc = aw_x[j, i] * du_x[j, i - 1] + ae_x[j, i] * du_x[j, i + 1]
+                    if j > 0:
+                        acc += as_x[j, i] * du_x[j - 1, i]
+                    if j + 1 < ny:
+                        acc += an_x[j, i] * du_x[j + 1, i]
+                    nb_x[j, i] = acc / ap_x[j, i]
+            for j in range(1, ny):
+                for i in range(nx):
+                    acc = as_y[j, i] * du_y[j - 1, i] + an_y[j, i] * du_y[j + 1, i]
+                    if i > 0:
+                        acc += aw_y[j, i] * du_y[j, i - 1]
+                    if i + 1 < nx:
+                        acc += ae_y[j, i] * du_y[j, i + 1]
+                    nb_y[j, i] = acc / ap_y[j, i]
+            ux += nb_x
+            uy += nb_y
+        if c < correctors:
+            outlet_velocity(uy, out_area, outflow)
+        fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
+        imbalance = mass_imbalance(fx, fy, eps, eps_old, rho * inv_dt, vol)
+        flux_scale = max(flux_ref, rho * np.max(np.abs(ey * uy)) * width * depth)
+        history[c, 0] = row_order_sum(np.abs(imbalance)) / flux_scale
+        if not np.isfinite(history[c, 0]):
+            return c, False, False
+        if c == correctors:
+            break
+        p_corr, factor, _, _ = pressure_solve(c_x, c_y, -imbalance, factor)
+        for j in range(ny):
+            for i in range(1, nx):
+                dp = d_x[j, i] * (p_corr[j, i - 1] - p_corr[j, i])
+                ux[j, i] += dp
+                du_x[j, i] = nb_x[j, i] + dp
+        for j in range(1, ny):
+            for i in range(nx):
+                dp = d_y[j, i] * (p_corr[j - 1, i] - p_corr[j, i])
+                uy[j, i] += dp
+                du_y[j, i] = nb_y[j, i] + dp
+        p += p_corr
+        p -= row_order_sum(p[ny - 1]) / nx
+
+    # The splitting error: the final fields in the predictor's momentum equations.
+    bx[:] = b0x
+    by[:] = b0y
+    add_pressure_force(bx, by, p, ex, ey, ax, ay)
+    rows_x = np.zeros((2, ny))
+    rows_y = np.zeros((2, ny + 1))
+    residual_rows(ux, ae_x, aw_x, an_x, as_x, ap_x, bx, 0, ny, 1, nx, rows_x[0], rows_x[1])
+    residual_rows(uy, ae_y, aw_y, an_y, as_y, ap_y, by, 1, ny, 0, nx, rows_y[0], rows_y[1])
+    scale = max(row_order_sum(rows_x[1]) + row_order_sum(rows_y[1]), 1e-300)
+    history[correctors, 1] = row_order_sum(rows_x[0]) / scale
+    history[correctors, 2] = row_order_sum(rows_y[0]) / scale
+    finite = np.all(np.isfinite(p)) and np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))
+    return correctors, finite and history[correctors, 0] < 1e-9, finite
+
+
 def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_old=None,
          K_x=None, K_y=None, Kvs_x=None, Kvs_y=None, controls: SimpleControls | None = None) -> StepReport:
     """Advance the gas by dt (backward Euler; dt = inf solves the steady problem) with SIMPLE.
@@ -236,73 +467,25 @@ def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_
     if not dt > 0:
         raise ValueError(f"gas time step must be positive, got {dt}")
 
-    rho, mu = props.density, props.viscosity
     inv_dt = 0.0 if math.isinf(dt) else 1.0 / dt
-    dx, dy, depth, vol = grid.dx, grid.dy, grid.depth, grid.cell_volume
-    ax, ay = dy * depth, dx * depth
-    ex, ey = x_face_average(eps), y_face_average(eps)
-    ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
-    ux_old, uy_old = state.ux, state.uy
-
-    ux, uy, p = ux_old.copy(), uy_old.copy(), state.p.copy()
-    ux[:, 0] = ux[:, -1] = 0.0
-    uy[0] = props.inlet_velocity / ey[0]
-    # Global mass balance fixes the volume flow out of the top: inflow minus d(gas volume)/dt (m^3/s).
-    inflow = props.inlet_velocity * grid.width * depth
-    outflow = inflow - float(np.sum(eps - eps_old)) * vol * inv_dt
-    out_area = ey[-1] * ay
-    flux_ref = rho * max(abs(inflow), float(np.sum(np.abs(eps - eps_old))) * vol * inv_dt, 1e-300)
-
-    alpha_u, alpha_p = controls.alpha_u, controls.alpha_p
-    pressure = PressureSolver()
-    history = []
-    converged = False
-    for it in range(1, controls.max_iter + 1):
-        fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
-        cx = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu, rho * inv_dt, dx, dy, depth)
-        cy = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu, rho * inv_dt, rho * props.gravity,
-                             dx, dy, depth)
-        bx = cx[5].copy()
-        bx[:, 1:-1] += ex[:, 1:-1] * (p[:, :-1] - p[:, 1:]) * ax
-        by = cy[5].copy()
-        by[1:-1] += ey[1:-1] * (p[:-1] - p[1:]) * ay
-        res_x, scale_x = residual_sums(ux, *cx[:5], bx, 0, ny, 1, nx)
-        res_y, scale_y = residual_sums(uy, *cy[:5], by, 1, ny, 0, nx)
-        scale = max(scale_x + scale_y, 1e-300)
-
-        # Momentum, under-relaxed: (a_P/alpha) u = sum a_nb u_nb + b + (1 - alpha) (a_P/alpha) u_prev.
-        apx, apy = cx[4] / alpha_u, cy[4] / alpha_u
-        rb_gauss_seidel(ux, *cx[:4], apx, bx + (1 - alpha_u) * apx * ux, 0, ny, 1, nx,
-                        controls.momentum_sweeps)
-        rb_gauss_seidel(uy, *cy[:4], apy, by + (1 - alpha_u) * apy * uy, 1, ny, 0, nx,
-                        controls.momentum_sweeps)
-        uy[-1] = uy[-2] + (outflow - float(np.sum(out_area * uy[-2]))) / float(np.sum(out_area))
-
-        # Pressure correction (eqs 3-26 to 3-36): u' = d (p'_P - p'_N), d = eps_f A / (a_P/alpha).
-        d_x = np.zeros(xshape)
-        d_x[:, 1:-1] = ex[:, 1:-1] * ax / apx[:, 1:-1]
-        d_y = np.zeros(yshape)
-        d_y[1:-1] = ey[1:-1] * ay / apy[1:-1]
-        fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
-        imbalance = mass_imbalance(fx, fy, eps, eps_old, rho * inv_dt, vol)
-        flux_scale = max(flux_ref, rho * float(np.max(np.abs(ey * uy))) * grid.width * depth)
-        r_mass = float(np.sum(np.abs(imbalance))) / flux_scale
-        r_x, r_y = res_x / scale, res_y / scale
-        history.append((r_mass, r_x, r_y))
-        p_corr = pressure.solve(rho * ex * ax * d_x, rho * ey * ay * d_y, -imbalance)
-        if not (all(map(math.isfinite, (r_mass, r_x, r_y))) and np.all(np.isfinite(p_corr))):
-            raise GasDiverged(f"gas fields not finite at SIMPLE iteration {it} of step {state.steps + 1}")
-        ux[:, 1:-1] += d_x[:, 1:-1] * (p_corr[:, :-1] - p_corr[:, 1:])
-        uy[1:-1] += d_y[1:-1] * (p_corr[:-1] - p_corr[1:])
-        p += alpha_p * p_corr
-        p -= p[-1].mean()
-        if max(r_mass, r_x, r_y) < controls.tol:
-            converged = True
-            break
-
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))):
-        raise GasDiverged(f"gas fields not finite after step {state.steps + 1}")
-    report = StepReport(converged, it, r_mass, r_x, r_y, controls.tol, history)
+    ux, uy, p = state.ux.copy(), state.uy.copy(), state.p.copy()
+    args = (ux, uy, p, state.ux, state.uy, eps, eps_old, kx, ky, kvx, kvy, props.density, props.viscosity,
+            inv_dt, props.density * props.gravity, props.inlet_velocity, grid.dx, grid.dy, grid.depth,
+            grid.width)
+    if controls.algorithm == "piso":
+        history = np.zeros((controls.correctors + 1, 3))
+        it, converged, finite = piso_kernel(*args, controls.correctors, controls.momentum_sweeps, history)
+        r_mass, r_x, r_y = history[-1]
+    else:
+        history = np.zeros((controls.max_iter, 3))
+        it, converged, finite = simple_kernel(*args, controls.alpha_u, controls.alpha_p, controls.tol,
+                                              controls.max_iter, controls.momentum_sweeps, history)
+        r_mass, r_x, r_y = history[it - 1]
+        history = history[:it]
+    if not finite:
+        raise GasDiverged(f"gas fields not finite at iteration {it} of gas step {state.steps + 1}")
+    report = StepReport(bool(converged), it, float(r_mass), float(r_x), float(r_y), controls.tol,
+                        [tuple(map(float, h)) for h in history])
     state.p, state.ux, state.uy = p, ux, uy
     state.eps, state.eps_old = eps, eps_old
     state.time += 0.0 if math.isinf(dt) else dt

@@ -46,6 +46,10 @@ class SlabGasPhase(GasPhase):
 
     def __init__(self, scene, dem_dt: float, comm):
         super().__init__(scene, dem_dt)
+        if self.controls.algorithm != "simple":
+            raise DecompositionError(
+                f'numerics.gas_algorithm = "{self.controls.algorithm}" runs on one rank only so far; '
+                'on several ranks use gas_algorithm = "simple"')
         self.comm = comm
         self.bounds = row_bounds(self.grid.ny, comm.size)
         self.layout = SlabLayout.of(self.grid, self.bounds, comm.rank, comm.size)

@@ -16,24 +16,20 @@ row (face) at most into the halo. The step is `solver.step` with, in order:
   together (they do not couple within the sweeps), with a halo refresh after every colour, so that
   each colour sees exactly the values it sees on one rank;
 - the outlet correction uy[ny] on the top rank (its sums lie within its top row);
-- one gather per SIMPLE iteration of the p' face coefficients and b' of the owned rows, the partial
-  momentum residual sums and max |eps_f u_y| (every rank gets every rank's block): every rank
-  then solves the whole p' system with `linear.PressureSolver` (a global solve, so the
-  answer cannot depend on K) and updates its owned and halo p; u_x, u_y take the correction and
-  their halos are refreshed;
+- one gather per SIMPLE iteration of the p' face coefficients and b' of the owned rows, the
+  momentum residuals and scales per owned row and max |eps_f u_y| (every rank gets every rank's
+  block): every rank then solves the whole p' system with `linear.PressureSolver` (a global solve,
+  so the answer cannot depend on K) and updates its owned and halo p; u_x, u_y take the correction
+  and their halos are refreshed;
 - the pressure reference p -= mean(p[ny-1]): every rank carries a copy of the top row of p, updated
   with the same operations as the top rank's own row, so the shift has the same bits everywhere and
   needs no broadcast per iteration.
 
-Accuracy contract: p, u_x, u_y and the mass residual equal the serial step's bit for bit on any
-number of ranks (every field-changing operation is the serial one on the same operands; the global
-sums that enter the fields are taken on gathered whole-grid arrays). The momentum residuals are
-sums of per-rank partial sums (added in rank order, the same bits on every rank, so the stopping
-decision is the same everywhere); they differ from the serial sums in the last bits (relative
-difference below n u, n the number of faces, u = 1.1e-16). The iteration count, and with it every
-field, can therefore differ from the serial one only if a momentum residual lies within that
-round-off of the tolerance (a stopping-rule tie). On one rank (`SerialComm`) everything is the
-serial step's.
+Accuracy contract: p, u_x, u_y, the iteration counts and all residuals equal the serial step's
+(`solver.simple_kernel`) bit for bit on any number of ranks: every field-changing operation is the
+serial one on the same operands, and every global sum is `linear.row_order_sum` over whole-grid
+arrays or over per-row partial sums gathered in row order, the order the serial kernel sums in. On
+one rank (`SerialComm`) everything is the serial step's.
 
 The particles' deposition onto the slabs is `parallel.gas_phase`.
 """
@@ -46,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
-from fluidsweep.gas.linear import PressureSolver, rb_half_sweep, residual_sums
+from fluidsweep.gas.linear import PressureSolver, rb_half_sweep, residual_rows, row_order_sum
 from fluidsweep.gas.solver import (
     GasDiverged,
     GasNotConverged,
@@ -56,11 +52,10 @@ from fluidsweep.gas.solver import (
     _field,
     mass_fluxes,
     mass_imbalance,
+    outlet_velocity,
     ux_coefficients,
     uy_coefficients,
 )
-
-N_SCALARS = 5  # per-rank scalars in the per-iteration gather: res_x, scale_x, res_y, scale_y, max|eps_f u_y|
 
 
 @dataclass(frozen=True)
@@ -276,15 +271,15 @@ class GasSlab:
         if L.bottom:
             uy[0] = props.inlet_velocity / ey[0]
         inflow = props.inlet_velocity * grid.width * depth
-        outflow = inflow - float(np.sum(d_eps)) * vol * inv_dt
+        outflow = inflow - row_order_sum(d_eps) * vol * inv_dt
         out_area = ey[-1] * ay
-        flux_ref = rho * max(abs(inflow), float(np.sum(np.abs(d_eps))) * vol * inv_dt, 1e-300)
+        flux_ref = rho * max(abs(inflow), row_order_sum(np.abs(d_eps)) * vol * inv_dt, 1e-300)
 
         # Unknown rows in the local frame: u_x on the owned rows, u_y on the owned interior faces.
         xj0, xj1 = L.lo, L.lo + n
         yj0, yj1 = L.lo + L.bottom, L.lo + n
-        counts = [N_SCALARS + L.owned_rows(r) * (2 * nx + 1) + L.owned_faces(r) * nx
-                  for r in range(L.size)]
+        counts = [1 + L.owned_rows(r) * (2 * nx + 3) + L.owned_faces(r) * (nx + 2) for r in range(L.size)]
+        rows_x, rows_y = np.zeros((2, m)), np.zeros((2, m + 1))
         alpha_u, alpha_p = controls.alpha_u, controls.alpha_p
         history = []
         converged = False
@@ -298,8 +293,8 @@ class GasSlab:
             bx[:, 1:-1] += ex[:, 1:-1] * (p[:, :-1] - p[:, 1:]) * ax
             by = cy[5].copy()
             by[1:-1] += ey[1:-1] * (p[:-1] - p[1:]) * ay
-            sums = (*residual_sums(ux, *cx[:5], bx, xj0, xj1, 1, nx),
-                    *residual_sums(uy, *cy[:5], by, yj0, yj1, 0, nx))
+            residual_rows(ux, *cx[:5], bx, xj0, xj1, 1, nx, rows_x[0], rows_x[1])
+            residual_rows(uy, *cy[:5], by, yj0, yj1, 0, nx, rows_y[0], rows_y[1])
 
             apx, apy = cx[4] / alpha_u, cy[4] / alpha_u
             bx_relaxed = bx + (1 - alpha_u) * apx * ux
@@ -310,7 +305,7 @@ class GasSlab:
                     rb_half_sweep(uy, *cy[:4], apy, by_relaxed, yj0, yj1, 0, nx, (colour + L.off) & 1)
                     self.exchange(rows=(ux,), faces=(uy,))
             if L.top:
-                uy[-1] = uy[-2] + (outflow - float(np.sum(out_area * uy[-2]))) / float(np.sum(out_area))
+                outlet_velocity(uy, out_area, outflow)
 
             d_x = np.zeros((m, nx + 1))
             d_x[:, 1:-1] = ex[:, 1:-1] * ax / apx[:, 1:-1]
@@ -318,14 +313,16 @@ class GasSlab:
             d_y[1:-1] = ey[1:-1] * ay / apy[1:-1]
             fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
             imbalance = mass_imbalance(fx, fy, eps_l, eps_old_l, rho * inv_dt, vol)
-            send = np.concatenate((sums, [np.max(np.abs(ey[faces] * uy[faces]))],
-                                   (rho * ex[rows] * ax * d_x[rows]).ravel(), imbalance[rows].ravel(),
-                                   (rho * ey[faces] * ay * d_y[faces]).ravel()))
-            c_x, imb, c_y, totals, vmax = self._whole_system(_allgather_blocks(self.comm, send, counts))
-            res_x, scale_x, res_y, scale_y = totals
+            send = np.concatenate(([np.max(np.abs(ey[faces] * uy[faces]))], rows_x[:, rows].ravel(),
+                                   rows_y[:, faces].ravel(), (rho * ex[rows] * ax * d_x[rows]).ravel(),
+                                   imbalance[rows].ravel(), (rho * ey[faces] * ay * d_y[faces]).ravel()))
+            c_x, imb, c_y, res_rows_x, res_rows_y, vmax = self._whole_system(
+                _allgather_blocks(self.comm, send, counts))
+            res_x, scale_x = row_order_sum(res_rows_x[0]), row_order_sum(res_rows_x[1])
+            res_y, scale_y = row_order_sum(res_rows_y[0]), row_order_sum(res_rows_y[1])
             scale = max(scale_x + scale_y, 1e-300)
             flux_scale = max(flux_ref, rho * vmax * grid.width * depth)
-            r_mass = float(np.sum(np.abs(imb))) / flux_scale
+            r_mass = row_order_sum(np.abs(imb)) / flux_scale
             r_x, r_y = res_x / scale, res_y / scale
             history.append((r_mass, r_x, r_y))
             p_corr = pressure.solve(c_x, c_y, -imb)
@@ -337,7 +334,7 @@ class GasSlab:
             self.exchange(rows=(ux,), faces=(uy,))
             p += alpha_p * pc
             p_top += alpha_p * p_corr[-1]
-            shift = p_top.mean()
+            shift = row_order_sum(p_top) / nx
             p -= shift
             p_top -= shift
             if max(r_mass, r_x, r_y) < controls.tol:
@@ -359,20 +356,20 @@ class GasSlab:
         return report
 
     def _whole_system(self, blocks: list):
-        """The per-iteration gather unpacked: whole-grid p' coefficients c_x, c_y and mass
-        imbalance, the momentum residual sums added in rank order, and the global max |eps_f u_y|."""
+        """The per-iteration gather unpacked into whole-grid arrays, rows in order: the p'
+        coefficients c_x, c_y and mass imbalance, the momentum residuals and scales per row of u_x
+        (2, ny) and of u_y faces (2, ny + 1), and the global max |eps_f u_y|."""
         L, nx = self.layout, self.grid.nx
-        c_x, imb, c_y = [], [], []
-        totals = np.zeros(N_SCALARS - 1)
+        c_x, imb, c_y, res_x, res_y = [], [], [], [], []
         vmax = 0.0
         for r, blk in enumerate(blocks):
-            nr = L.owned_rows(r)
-            k = N_SCALARS
-            c_x.append(blk[k:k + nr * (nx + 1)].reshape(nr, nx + 1))
-            k += nr * (nx + 1)
-            imb.append(blk[k:k + nr * nx].reshape(nr, nx))
-            k += nr * nx
-            c_y.append(blk[k:].reshape(L.owned_faces(r), nx))
-            totals = blk[:N_SCALARS - 1].copy() if r == 0 else totals + blk[:N_SCALARS - 1]
-            vmax = max(vmax, blk[N_SCALARS - 1])
-        return np.concatenate(c_x), np.concatenate(imb), np.concatenate(c_y), totals, float(vmax)
+            nr, nf = L.owned_rows(r), L.owned_faces(r)
+            vmax = max(vmax, blk[0])
+            parts = np.split(blk[1:], np.cumsum([2 * nr, 2 * nf, nr * (nx + 1), nr * nx]))
+            res_x.append(parts[0].reshape(2, nr))
+            res_y.append(parts[1].reshape(2, nf))
+            c_x.append(parts[2].reshape(nr, nx + 1))
+            imb.append(parts[3].reshape(nr, nx))
+            c_y.append(parts[4].reshape(nf, nx))
+        return (np.concatenate(c_x), np.concatenate(imb), np.concatenate(c_y),
+                np.concatenate(res_x, axis=1), np.concatenate(res_y, axis=1), float(vmax))
