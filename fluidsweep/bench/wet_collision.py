@@ -345,6 +345,43 @@ def compare(surface_tension: float, viscosity: float, rtol: float, stiffness_sca
     }
 
 
+STIFFNESS_SCALES = (1.0, 0.1, 0.01, 1e-3)  # issue 13 item 4: the studies soften E 1000-fold
+
+
+def softening(surface_tensions, scales, viscosity: float, rtol: float, dt_safety: float = 0.2) -> list[dict]:
+    """The wet contact's accuracy under softening (PHYSICS.md 5, softening warning): for each
+    surface tension and stiffness scale, the simulated critical speed and wet restitution (from
+    `compare`), their relative errors against the first scale (full stiffness), the time step and
+    the wall time of the bisection. The ODE's e_wet at the same stiffness is beside the simulated
+    one, so that softening's bias (the laws) is told from the time integration's."""
+    rows = []
+    for gamma in surface_tensions:
+        ref = None
+        for scale in scales:
+            t0 = time.perf_counter()
+            row = compare(gamma, viscosity, rtol, scale, dt_safety)
+            row["wall_s"] = time.perf_counter() - t0
+            ref = ref or row
+            row["v_crit_error"] = row["v_crit_sim"] / ref["v_crit_sim"] - 1.0
+            row["e_wet_error"] = row["e_contact_sim"] / ref["e_contact_sim"] - 1.0
+            row["cost_per_simulated_s"] = ref["dt_s"] / row["dt_s"]
+            rows.append(row)
+    return rows
+
+
+SOFTENING_COLUMNS = {
+    "surface_tension": "gamma (N/m)",
+    "stiffness_scale": "E scale",
+    "v_crit_sim": "v_crit sim (m/s)",
+    "v_crit_error": "v_crit error",
+    "e_contact_sim": "e_wet (sim)",
+    "e_wet_ode": "e_wet (ODE)",
+    "e_wet_error": "e_wet error",
+    "dt_s": "dt (s)",
+    "cost_per_simulated_s": "cost / simulated s",
+    "wall_s": "bisection wall (s)",
+}
+
 COLUMNS = {
     "surface_tension": "gamma (N/m)",
     "viscosity": "mu (Pa s)",
@@ -376,12 +413,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="bisection bracket hi / lo - 1 (default 1e-3; --quick 1e-2)")
     parser.add_argument("--stiffness-scale", type=float, default=1.0, help="factor on E (default 1)")
     parser.add_argument("--dt-safety", type=float, default=0.2, help="numerics.dt_safety (default 0.2)")
+    parser.add_argument("--softening", action="store_true",
+                        help="the softening table instead: --stiffness-scales at the first viscosity "
+                        f"(default {VISCOSITIES[0]:g}), errors against the first scale")
+    parser.add_argument("--stiffness-scales", type=float, nargs="+", default=list(STIFFNESS_SCALES),
+                        help="with --softening (default: %(default)s)")
 
 
 def main(args: argparse.Namespace) -> int:
     wall0 = time.perf_counter()
     viscosities = args.viscosities or (VISCOSITIES if args.quick else FULL_VISCOSITIES)
     rtol = args.rtol or (1e-2 if args.quick else 1e-3)
+    if args.softening:
+        mu = args.viscosities[0] if args.viscosities else VISCOSITIES[0]
+        rows = softening(args.surface_tensions, args.stiffness_scales, mu, rtol, args.dt_safety)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_csv(out / "softening.csv", rows)
+        text = "\n".join([
+            "# Wet head-on collisions under softening", "",
+            f"mu = {mu:g} Pa s, dt_safety {args.dt_safety:g}, bisection to hi / lo - 1 < {rtol:g}; errors "
+            f"against E scale {args.stiffness_scales[0]:g}; cost: its dt over this dt.", "",
+            markdown(rows, SOFTENING_COLUMNS), "",
+            f"Total wall time: {time.perf_counter() - wall0:.0f} s.", ""])
+        (out / "softening.md").write_text(text)
+        print(text)
+        return 0
     rows = []
     for mu in viscosities:
         for gamma in args.surface_tensions:
