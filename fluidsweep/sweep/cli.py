@@ -7,7 +7,6 @@ SceneError: the main command exits 2).
 
 from __future__ import annotations
 
-import _thread
 import sys
 import threading
 import time
@@ -145,10 +144,10 @@ def print_trusted_commands(study: Study) -> None:
 
 
 class WorkerWatch:
-    """--slurm: interrupts the main thread when the worker jobs are gone (scancel, walltime, preemption).
+    """--slurm: notices when the worker jobs are gone (scancel, walltime, preemption).
 
-    Every POLL_S it counts the scheduler's workers and asks squeue about the cluster's jobs; after
-    `timeout` seconds with neither, `lost` gets the message and the main thread a KeyboardInterrupt.
+    Every POLL_S a thread counts the scheduler's workers and asks squeue about the cluster's jobs;
+    after `timeout` seconds with neither, `lost` gets the message (the study's check raises it).
     """
 
     def __init__(self, client, cluster, timeout: float):
@@ -178,7 +177,6 @@ class WorkerWatch:
                     f"(cancelled, past their walltime or preempted) and no worker has been connected for "
                     f"{self.timeout:g} s; the finished cases are kept: run the same command again to go on"
                 )
-                _thread.interrupt_main()
                 return
 
 
@@ -197,6 +195,13 @@ class ClusterOnDemand:
 
     def submit(self, *args, **kwargs):
         return self.open().submit(*args, **kwargs)
+
+    def check(self) -> None:
+        """Called while the study waits: raises ClusterLost once the --slurm workers are gone."""
+        if self.watch and self.watch.lost:
+            from fluidsweep.sweep.execute import ClusterLost
+
+            raise ClusterLost(self.watch.lost)
 
     @contextmanager
     def _client(self):
@@ -233,7 +238,7 @@ class ClusterOnDemand:
 
 def _cmd_sweep(args) -> int:
     from fluidsweep.io.files import write_text
-    from fluidsweep.sweep.execute import run_study
+    from fluidsweep.sweep.execute import ClusterLost, run_study
     from fluidsweep.sweep.slurm import TRUSTED, render_run_job, render_sweep_job
 
     study = Study.from_toml(args.study, trust_commands=args.trust_study_commands)
@@ -265,11 +270,9 @@ def _cmd_sweep(args) -> int:
             report = run_study(
                 study, out, cluster, retries=args.retries, stream=None if args.quiet else sys.stderr
             )
-        except KeyboardInterrupt:
-            if cluster.watch and cluster.watch.lost:
-                print(f"\nerror: {cluster.watch.lost}", file=sys.stderr)
-                return LOST
-            raise
+        except ClusterLost as exc:
+            print(f"\nerror: {exc}", file=sys.stderr, flush=True)
+            return LOST
         if args.shutdown_cluster:
             cluster.open().shutdown()
     total = len(report.ran) + len(report.skipped)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -23,6 +24,11 @@ from fluidsweep.sweep.study import Case, Study
 from fluidsweep.sweep.tables import write_tables
 
 Runner = Callable[[cs.Task], dict]
+WAIT_S = 0.2  # between looks for finished cases
+
+
+class ClusterLost(RuntimeError):
+    """The cluster's workers are gone for good; raised by a client's `check()` while the study waits."""
 
 
 class CaseProgress:
@@ -67,7 +73,11 @@ class StudyReport:
 
 
 class StudyRun:
-    """Submit cases of `study` to `client`, track their records and keep DIR's tables current."""
+    """Submit cases of `study` to `client`, track their records and keep DIR's tables current.
+
+    While it waits for cases it calls `client.check()` where the client has one (the --slurm
+    client's watch of its worker jobs), which raises ClusterLost to end the study.
+    """
 
     def __init__(
         self,
@@ -92,6 +102,7 @@ class StudyRun:
         self._ready: list[str] = []
         self._done = 0  # final records yielded so far
         self._futures = None  # as_completed, made at the first submit: no case to run, no cluster used
+        self._arrived: list = []  # finished futures taken from as_completed, not yet handled
         self._attempts: dict[str, tuple[str, int]] = {}  # future key -> (case id, attempt)
         self.out.mkdir(parents=True, exist_ok=True)
         write_json(
@@ -139,11 +150,11 @@ class StudyRun:
 
     def completed(self) -> Iterator[tuple[Case, dict]]:
         """Yield (case, final record) as cases finish, retrying failures; the tables follow each one."""
-        while self._ready or (self._futures is not None and not self._futures.is_empty()):
+        while self._ready or self._arrived or (self._futures is not None and not self._futures.is_empty()):
             if self._ready:
                 cid = self._ready.pop(0)
             else:
-                future = next(self._futures)
+                future = self._next_future()
                 cid, attempt = self._attempts.pop(future.key)
                 try:
                     result = future.result()
@@ -164,6 +175,16 @@ class StudyRun:
             self._done += 1
             self.progress.update(self._done, len(self.records), len(self.report.failed), last)
             yield self.cases[cid], record
+
+    def _next_future(self):
+        check = getattr(self.client, "check", None)
+        while not self._arrived:
+            self._arrived = self._futures.next_batch(block=False)
+            if not self._arrived:
+                if check:
+                    check()
+                time.sleep(WAIT_S)
+        return self._arrived.pop(0)
 
     def _record(self, cid: str, result: dict, attempts: int) -> dict:
         """The case's record from the runner's outcome and its run directory (which has the last word)."""
