@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from fluidsweep.coupling.mapping import gather, node_sets, scatter, weights
+from fluidsweep.coupling.mapping import _axis, gather, node_sets, scatter, weights
 from fluidsweep.physics.drag import particle_drag_coefficient
 
 
@@ -48,33 +48,40 @@ def void_fraction(x, radius, nx, ny, dx, dy, depth, floor):
     return eps, hits
 
 
+@njit(cache=True)
 def particle_fields(p, ux, uy, dx, dy):
     """The fields particles sample, on all faces: u_x and dp/dx on the x faces (ny, nx+1), u_y and
     dp/dy on the y faces (ny+1, nx); boundary faces carry their boundary velocity and the pressure
     gradient of the adjacent interior face."""
-    gpx = np.empty(ux.shape)
-    gpx[:, 1:-1] = np.diff(p, axis=1) / dx
-    gpx[:, 0] = gpx[:, 1]
-    gpx[:, -1] = gpx[:, -2]
-    gpy = np.empty(uy.shape)
-    gpy[1:-1] = np.diff(p, axis=0) / dy
+    ny, nx = p.shape
+    gpx = np.empty((ny, nx + 1))
+    for j in range(ny):
+        for i in range(1, nx):
+            gpx[j, i] = (p[j, i] - p[j, i - 1]) / dx
+        gpx[j, 0] = gpx[j, 1]
+        gpx[j, nx] = gpx[j, nx - 1]
+    gpy = np.empty((ny + 1, nx))
+    for j in range(1, ny):
+        for i in range(nx):
+            gpy[j, i] = (p[j, i] - p[j - 1, i]) / dy
     gpy[0] = gpy[1]
-    gpy[-1] = gpy[-2]
+    gpy[ny] = gpy[ny - 1]
     return np.ascontiguousarray(ux), gpx, np.ascontiguousarray(uy), gpy
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sample(xp, yp, eps, ux_in, gpx, uy_in, gpy, dx, dy):
-    """(eps, u_x, dp/dx, u_y, dp/dy) at the point (xp, yp): bilinear on each field's node set."""
+    """(eps, u_x, dp/dx, u_y, dp/dy) at the point (xp, yp): bilinear on each field's node set.
+
+    The three node sets (`mapping.node_sets`) share their axes: the x faces have the centres' y
+    axis and the y faces the centres' x axis, so four axis lookups serve all five fields."""
     ny, nx = eps.shape
-    (cx0, cy0, cnx, cny), (fx0, fy0, fnx, fny), (gx0, gy0, gnx, gny) = node_sets(nx, ny, dx, dy)
-    i, j, wx, wy = weights(xp, yp, cx0, cy0, dx, dy, cnx, cny)
-    e = gather(eps, i, j, wx, wy)
-    i, j, wx, wy = weights(xp, yp, fx0, fy0, dx, dy, fnx, fny)
-    u = gather(ux_in, i, j, wx, wy)
-    dpx = gather(gpx, i, j, wx, wy)
-    i, j, wx, wy = weights(xp, yp, gx0, gy0, dx, dy, gnx, gny)
-    return e, u, dpx, gather(uy_in, i, j, wx, wy), gather(gpy, i, j, wx, wy)
+    ic, wxc = _axis(xp, 0.5 * dx, dx, nx)  # centre columns
+    jc, wyc = _axis(yp, 0.5 * dy, dy, ny)  # centre rows
+    i_f, wxf = _axis(xp, 0.0, dx, nx + 1)  # x-face columns
+    j_f, wyf = _axis(yp, 0.0, dy, ny + 1)  # y-face rows
+    return (gather(eps, ic, jc, wxc, wyc), gather(ux_in, i_f, jc, wxf, wyc), gather(gpx, i_f, jc, wxf, wyc),
+            gather(uy_in, ic, j_f, wxc, wyf), gather(gpy, ic, j_f, wxc, wyf))
 
 
 @njit(cache=True)

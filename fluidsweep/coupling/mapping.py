@@ -27,13 +27,13 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def node_sets(nx, ny, dx, dy):
     """The (x0, y0, nx, ny) of the centre, x-face and y-face node sets (boundary faces included)."""
     return (0.5 * dx, 0.5 * dy, nx, ny), (0.0, 0.5 * dy, nx + 1, ny), (0.5 * dx, 0.0, nx, ny + 1)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _axis(p, p0, h, n):
     """Lower node index and the upper node's weight along one axis, clamped to the nodes."""
     s = (p - p0) / h
@@ -45,7 +45,7 @@ def _axis(p, p0, h, n):
     return i, s - i
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def weights(x, y, x0, y0, dx, dy, nx, ny):
     """(i, j, wx, wy): the particle's nodes are (j, i), (j, i+1), (j+1, i), (j+1, i+1) with weights
     (1-wx)(1-wy), wx(1-wy), (1-wx)wy, wx wy; a node set one node wide along an axis has the
@@ -55,7 +55,7 @@ def weights(x, y, x0, y0, dx, dy, nx, ny):
     return i, j, wx, wy
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def gather(field, i, j, wx, wy):
     """The bilinear interpolation of `field` (ny, nx) with weights from `weights`."""
     ny, nx = field.shape
@@ -65,7 +65,7 @@ def gather(field, i, j, wx, wy):
             + wy * ((1.0 - wx) * field[j1, i] + wx * field[j1, i1]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def scatter(field, i, j, wx, wy, value):
     """Add `value` to `field` (ny, nx) with the weights of `weights` (the transpose of `gather`)."""
     ny, nx = field.shape
