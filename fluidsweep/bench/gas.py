@@ -5,12 +5,15 @@ numerics.stiffness_scale, in a `width` x `height` x 1 mm box, exactly planar) is
 once with the gas off; every variant starts from a copy of that settled state (`Simulation(scene,
 state)`), so differences between variants come from the knob, not from the pour. The gas starts at
 once with superficial velocity `velocity` (about 1.8 u_mf, Wen-Yu u_mf = 0.55 m/s for these
-spheres). Three knobs are varied one at a time around BASE:
+spheres). Four knobs (GROUPS) are varied around BASE:
 - grid resolution: `cells_across` square cells across the width (gas.cells = [nx, round(H nx / W)]);
 - numerics.gas_substeps: DEM steps per gas step (gas dt = substeps x DEM dt);
-- numerics.gas_tolerance: SIMPLE's stopping residual.
-Each knob's reference is its most accurate value (finest grid, fewest substeps, tightest tolerance)
-with the other knobs at BASE.
+- numerics.gas_tolerance: SIMPLE's stopping residual;
+- numerics.gas_algorithm: SIMPLE at the base tolerance, PISO with 2 and 3 pressure corrections
+  (numerics.gas_piso_correctors) and PISO 2 at 20 and 50 substeps (issue 12), all against SIMPLE at
+  tolerance 1e-8 and the base substeps.
+Each knob's reference is its most accurate value (finest grid, fewest substeps, tightest tolerance,
+SIMPLE at 1e-8) with the other settings at BASE. `--knobs` runs only some groups.
 
 Measured per variant, after `startup` s of gas (left out): the bed pressure drop Delta P (PHYSICS.md
 7) sampled every `sample_interval` s (right after a gas step) over `window` s; its mean and standard
@@ -20,12 +23,18 @@ Noise. Delta P of a bubbling bed fluctuates with the bubbles' correlation time, 
 over a finite window are uncertain. Their standard errors come from batch means (`batch_errors`):
 the window is cut into `batches` equal batches, se(mean) = sd(batch means) / sqrt(B), and se(std)
 from the batch variances by the delta method. A difference from the reference gets its error from
-the batch-wise differences of the two series (paired; the samples fall at the same times in every
-variant): variants that start from one bed stay correlated for a while, and the paired error is
-right either way, where sqrt(se^2 + se_ref^2) would overstate it. The "repeat" group reruns BASE with
-the settled bed's velocities perturbed by PERTURBATION m/s: a change that should change nothing, so
-its difference should lie within about two of its errors. tau (the integrated autocorrelation time)
-says how many correlation times a batch spans.
+the batch-wise differences of the two series (paired): variants that start from one bed stay
+correlated for a while, and the paired error is right either way, where sqrt(se^2 + se_ref^2)
+would overstate it. The "repeat" group reruns BASE with the settled bed's velocities perturbed by
+PERTURBATION m/s: a change that should change nothing, so its difference should lie within about two
+of its errors. tau (the integrated autocorrelation time) says how many correlation times a batch
+spans.
+
+Pairing needs the samples at the same times in every variant: they are taken every `every` DEM
+steps, a multiple of the least common multiple of the substeps of all GROUPS (also when `--knobs`
+runs only some), so each falls right after a gas step of every variant; a row may then pair with a
+reference at other substeps (PISO at 20 and 50 with SIMPLE at 10), and a partial table samples at the
+full table's times.
 
 Outputs in --out: gas.md (the table and what its columns mean), gas.csv (the table),
 gas_series.csv (every run's Delta P samples).
@@ -68,22 +77,44 @@ QUICK = {
     "sample_interval": 2.5e-4,
     "batches": 4,
 }
-BASE = {"cells_across": 10, "gas_substeps": 10, "gas_tolerance": 1e-6}
-KNOBS = {
-    "cells_across": (5, 10, 20),
-    "gas_substeps": (5, 10, 20, 50),
-    "gas_tolerance": (1e-8, 1e-6, 1e-4, 1e-3),
+BASE = {"cells_across": 10, "gas_substeps": 10, "gas_tolerance": 1e-6, "gas_algorithm": "simple",
+        "gas_piso_correctors": 2}
+QUICK_BASE = dict(BASE, cells_across=5)
+
+
+def one_knob(key: str, values: tuple, reference) -> tuple[list, object]:
+    """A group that varies `key` alone: its rows (value, {key: value}) and its reference value."""
+    return [(v, {key: v}) for v in values], reference
+
+
+PISO = {"gas_algorithm": "piso"}
+# A group: its rows (value shown, the setting's changes from the base) and the value of its reference.
+ALGORITHMS = ([("simple 1e-8", {"gas_tolerance": 1e-8}),
+               ("simple (base)", {}),
+               ("piso 2", PISO),
+               ("piso 3", dict(PISO, gas_piso_correctors=3)),
+               ("piso 2, substeps 20", dict(PISO, gas_substeps=20)),
+               ("piso 2, substeps 50", dict(PISO, gas_substeps=50))], "simple 1e-8")
+GROUPS = {
+    "cells_across": one_knob("cells_across", (5, 10, 20), 20),
+    "gas_substeps": one_knob("gas_substeps", (5, 10, 20, 50), 5),
+    "gas_tolerance": one_knob("gas_tolerance", (1e-8, 1e-6, 1e-4, 1e-3), 1e-8),
+    "gas_algorithm": ALGORITHMS,
 }
-QUICK_BASE = {"cells_across": 5, "gas_substeps": 10, "gas_tolerance": 1e-6}
-QUICK_KNOBS = {"cells_across": (5, 10), "gas_substeps": (10, 20), "gas_tolerance": (1e-6, 1e-4)}
-MOST_ACCURATE = {"cells_across": max, "gas_substeps": min, "gas_tolerance": min}
+QUICK_GROUPS = {
+    "cells_across": one_knob("cells_across", (5, 10), 10),
+    "gas_substeps": one_knob("gas_substeps", (10, 20), 10),
+    "gas_tolerance": one_knob("gas_tolerance", (1e-6, 1e-4), 1e-6),
+    "gas_algorithm": ALGORITHMS,
+}
+GROUP_NAMES = (*GROUPS, "repeat")  # "repeat": the base again from a perturbed start
 STIFFNESS_SCALE = 1e-3
 PERTURBATION = 1e-6  # m/s, the repeat's velocity perturbation
 
 
 def bed_scene(cfg: dict, setting: dict | None) -> Scene:
-    """The bench bed; with a setting {cells_across, gas_substeps, gas_tolerance}, its [gas] table
-    and gas numerics (the gas starts at settle_time), without one the dry pour."""
+    """The bench bed; with a setting (the keys of BASE), its [gas] table and gas numerics (the gas
+    starts at settle_time), without one the dry pour."""
     w, h = cfg["width"], cfg["height"]
     data = {
         "name": "bench-gas",
@@ -96,7 +127,7 @@ def bed_scene(cfg: dict, setting: dict | None) -> Scene:
     if setting is not None:
         nx = setting["cells_across"]
         data["gas"] = {"inlet_velocity": cfg["velocity"], "cells": [nx, max(2, round(h * nx / w))]}
-        data["numerics"] |= {k: setting[k] for k in ("gas_substeps", "gas_tolerance")}
+        data["numerics"] |= {k: v for k, v in setting.items() if k != "cells_across"}
     return Scene.from_dict(data)
 
 
@@ -217,6 +248,8 @@ def compare(rows: list[dict], series: list, ref: int, batches: int) -> list[dict
     for i, r in enumerate(rows):
         r = dict(r, reference=i == ref)
         if r["status"] == "ok" and base["status"] == "ok":
+            if any(r[k] != base[k] for k in ("t_first_s", "sample_interval_s", "samples")):
+                raise ValueError(f"{r['knob']} {r['value']}: samples at other times than its reference's")
             err = batch_errors(series[i], batches, series[ref])
             for key, e in zip(("mean", "std"), err, strict=True):
                 r[f"d_{key}_pa"] = r[f"{key}_pa"] - base[f"{key}_pa"]
@@ -236,26 +269,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       ("velocity", "superficial gas velocity, m/s")):
         parser.add_argument(f"--{key}", type=float, help=f"{text} (default {FULL[key]})")
     parser.add_argument("--batches", type=int, help=f"batch means per error (default {FULL['batches']})")
+    parser.add_argument("--knobs", nargs="+", choices=GROUP_NAMES, metavar="GROUP",
+                        help=f"only these groups, of {', '.join(GROUP_NAMES)} (default all)")
 
 
-def tabulate(runs: dict, series: dict, repeat: dict, repeat_series, base: dict, knobs: dict,
+def setting_key(base: dict, changes: dict) -> tuple:
+    return tuple(dict(base, **changes).items())
+
+
+def tabulate(runs: dict, series: dict, repeat: dict | None, repeat_series, base: dict, groups: dict,
              batches: int) -> list[dict]:
-    """The table: each knob's rows against its most accurate value, then the repeat against BASE."""
+    """The table: each group's rows against its reference, then the repeat (if run) against BASE."""
     rows = []
-    for knob, values in knobs.items():
-        keys = [tuple(dict(base, **{knob: v}).items()) for v in values]
-        group = [dict(runs[k], knob=knob, value=v) for k, v in zip(keys, values, strict=True)]
-        rows += compare(group, [series[k] for k in keys], values.index(MOST_ACCURATE[knob](values)), batches)
+    for name, (entries, reference) in groups.items():
+        keys = [setting_key(base, changes) for _, changes in entries]
+        values = [value for value, _ in entries]
+        group = [dict(runs[k], knob=name, value=v) for k, v in zip(keys, values, strict=True)]
+        rows += compare(group, [series[k] for k in keys], values.index(reference), batches)
+    if repeat is None:
+        return rows
     key = tuple(base.items())
     pair = [dict(runs[key], knob="repeat", value="base"),
             dict(repeat, knob="repeat", value=f"base, v + {PERTURBATION:g} m/s noise")]
     return rows + compare(pair, [series[key], repeat_series], 0, batches)
 
 
-def series_rows(runs: dict, series: dict, repeat: dict, repeat_series) -> list[dict]:
+def series_rows(runs: dict, series: dict, repeat: dict | None, repeat_series) -> list[dict]:
     """Every run's Delta P samples, long format (time since the gas start)."""
     out = []
-    for run, dp, perturbed in [(runs[k], series[k], False) for k in runs] + [(repeat, repeat_series, True)]:
+    done = [(runs[k], series[k], False) for k in runs] + ([(repeat, repeat_series, True)] if repeat else [])
+    for run, dp, perturbed in done:
         if dp is None:
             continue
         t = run["t_first_s"] + run["sample_interval_s"] * np.arange(dp.size)
@@ -265,29 +308,52 @@ def series_rows(runs: dict, series: dict, repeat: dict, repeat_series) -> list[d
     return out
 
 
+def code_version() -> str:
+    """The git commit of the code that ran, and the files of the package that differ from it."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                                check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "."], cwd=here.parent,
+                               capture_output=True, text=True, check=True).stdout.split("\n")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+    changed = [line[3:] for line in dirty if line.strip()]
+    return f"commit {commit}" + (f", with uncommitted changes in {', '.join(changed)}" if changed else
+                                 ", fluidsweep/ unchanged from it")
+
+
 def main(args: argparse.Namespace) -> int:
     wall0 = time.perf_counter()
     cfg = dict(QUICK if args.quick else FULL)
     for key in ("window", "startup", "velocity", "batches"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
-    base, knobs = (QUICK_BASE, QUICK_KNOBS) if args.quick else (BASE, KNOBS)
-    settings = {tuple(base.items()): dict(base)}
-    for knob, values in knobs.items():
-        for v in values:
-            s = dict(base, **{knob: v})
-            settings.setdefault(tuple(s.items()), s)
-    lcm = math.lcm(*{s["gas_substeps"] for s in settings.values()})
+    base, every_group = (QUICK_BASE, QUICK_GROUPS) if args.quick else (BASE, GROUPS)
+    names = list(args.knobs or GROUP_NAMES)
+    groups = {name: every_group[name] for name in every_group if name in names}
+    settings = {tuple(base.items()): dict(base)} if "repeat" in names else {}
+    for entries, _ in groups.values():
+        for _, changes in entries:
+            settings.setdefault(setting_key(base, changes), dict(base, **changes))
+    # Sample times from the substeps of every group, so that a partial table samples as the full one.
+    lcm = math.lcm(base["gas_substeps"], *(dict(base, **changes)["gas_substeps"]
+                                           for entries, _ in every_group.values() for _, changes in entries))
+    version = code_version()
     settled, dt = settle(cfg)
     runs, series = {}, {}
     for key, s in settings.items():
         runs[key], series[key] = measure(cfg, s, settled, dt, lcm)
         print(f"gas: {s}: {runs[key]['status']}", flush=True)
-    repeat, repeat_series = measure(cfg, base, settled, dt, lcm, PERTURBATION)
-    print(f"gas: {base}, perturbed start: {repeat['status']}", flush=True)
-    rows = tabulate(runs, series, repeat, repeat_series, base, knobs, cfg["batches"])
+    repeat, repeat_series = None, None
+    if "repeat" in names:
+        repeat, repeat_series = measure(cfg, base, settled, dt, lcm, PERTURBATION)
+        print(f"gas: {base}, perturbed start: {repeat['status']}", flush=True)
+    rows = tabulate(runs, series, repeat, repeat_series, base, groups, cfg["batches"])
 
-    text = report(rows, cfg, base, dt, time.perf_counter() - wall0)
+    text = report(rows, cfg, base, dt, time.perf_counter() - wall0, version)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "gas.csv", rows)
@@ -306,6 +372,8 @@ COLUMNS = {
     "cell_diameters": "cell/d",
     "gas_substeps": "substeps",
     "gas_tolerance": "tolerance",
+    "gas_algorithm": "algorithm",
+    "gas_piso_correctors": "correctors",
     "iterations_per_step": "SIMPLE it/step",
     "mean_pa": "mean dP (Pa)",
     "mean_over_weight": "mean/weight",
@@ -325,7 +393,7 @@ COLUMNS = {
 }
 
 
-def report(rows: list[dict], cfg: dict, base: dict, dt: float, total: float) -> str:
+def report(rows: list[dict], cfg: dict, base: dict, dt: float, total: float, version: str) -> str:
     """The markdown report: the table and what its columns measure."""
     radius, density = 5.0e-4, 2600.0
     umf = u_mf_wen_yu(radius, density, 1.23, 1.8e-5)
@@ -340,8 +408,12 @@ def report(rows: list[dict], cfg: dict, base: dict, dt: float, total: float) -> 
             f"{cfg['velocity'] / umf:.2f} u_mf (Wen-Yu {umf:.3g} m/s); DEM dt {dt:.3g} s. Each variant: "
             f"{cfg['startup']:g} s of gas left out, then Delta P every {cfg['sample_interval']:g} s for "
             f"{cfg['window']:g} s; errors from {cfg['batches']} batch means. Base: "
-            + ", ".join(f"{k} {v:g}" for k, v in base.items())
-            + "; each knob's reference (ref) is its most accurate value.",
+            + ", ".join(f"{k} {fmt(v)}" for k, v in base.items())
+            + "; each knob's reference (ref) is its most accurate value. Every run samples at the same "
+            f"times (every {fmt(ok[0]['sample_interval_s']) if ok else '-'} s, right after a gas step of "
+            "each), so any two pair.",
+            "",
+            f"Code: {version}.",
             "",
             markdown(rows, COLUMNS),
             "",
@@ -354,7 +426,8 @@ def report(rows: list[dict], cfg: dict, base: dict, dt: float, total: float) -> 
             "- mean/weight: mean Delta P over the bed's buoyant weight per area plus the gas head rho_g g H "
             f"({fmt(ok[0]['weight_pa']) if ok else '-'} Pa); 1 when fluidised.",
             "- cell/d: cell width in particle diameters (below 3 the gas core warns); SIMPLE it/step: mean "
-            "iterations per gas step; not conv.: gas steps stopped at gas_max_iterations; floor hits: "
+            "iterations per gas step (PISO: its pressure corrections, `correctors`; SIMPLE ignores that "
+            "column, PISO the tolerance); not conv.: gas steps stopped at gas_max_iterations; floor hits: "
             "cells clipped at the void-fraction floor, summed over gas steps.",
             "- CPU s / sim s: process CPU time of the stepping per simulated second with the gas on "
             "(single-threaded kernels, so it is the cost free of other load); wall s / sim s on this "
