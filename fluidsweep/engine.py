@@ -443,7 +443,8 @@ def _describe(sim: Simulation) -> dict:
         "youngs_modulus_used": m.youngs_modulus,
         **({"rupture_distance_m": sim.liquid.rupture_distance(m.radius)} if sim.liquid else {}),
         **sim.decomposition(),
-        **({"gas_dt": sim.gas.dt, "gas_cells": [sim.gas.grid.nx, sim.gas.grid.ny],
+        **({"gas_dt": sim.gas.dt, "gas_substeps": sim.gas.substeps,
+            "gas_substeps_rule": sim.gas.substeps_rule, "gas_cells": [sim.gas.grid.nx, sim.gas.grid.ny],
             "warnings": sim.gas.warnings} if sim.gas else {}),
     }
 

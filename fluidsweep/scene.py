@@ -68,6 +68,14 @@ def _dt(v):
     return None if v > 0 else 'must be > 0 seconds, or "auto"'
 
 
+def _substeps(v):
+    if v == "auto":
+        return None
+    if isinstance(v, str):
+        return 'must be "auto" or a whole number of DEM steps'
+    return None if v >= 1 else 'must be at least 1, or "auto"'
+
+
 def _choice(*options):
     def check(v):
         return None if v in options else f"must be one of {', '.join(map(repr, options))}"
@@ -147,7 +155,9 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
         "dt_safety": (NUMBER, 0.2, _fraction, "fraction of the stability bound used by auto dt"),
         "stiffness_scale": (NUMBER, 1.0, _positive, "factor on E (softening); auto dt follows"),
-        "gas_substeps": (int, 1, _positive, "DEM steps per gas step"),
+        "gas_substeps": ((str, int), "auto", _substeps,
+                         'DEM steps per gas step, or "auto" (a gas Courant number and the drag relaxation '
+                         "time decide: coupling.gas_phase.choose_substeps)"),
         "gas_algorithm": (str, "simple", _choice("simple", "piso"),
                           '"simple": outer iterations to gas_tolerance; "piso": one momentum '
                           "predictor and gas_piso_correctors pressure corrections per gas step"),

@@ -9,15 +9,48 @@ gas_substeps x dt_DEM, and refreshes the fields. A scene without [gas] builds no
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fluidsweep.coupling.exchange import drag_coefficients, gas_coefficients, particle_fields, void_fraction
 from fluidsweep.gas import GasProperties, GasState, Grid, SimpleControls, pressure_drop, step
-from fluidsweep.physics.drag import DRAG_LAWS
+from fluidsweep.physics.drag import DRAG_LAWS, particle_drag_coefficient
 
 # Cells narrower than this many particle diameters are allowed with a warning: the void fraction of
 # a cell then swings with single particles (the usual rule is cells of at least 3 diameters).
 MIN_CELL_DIAMETERS = 3.0
+# numerics.gas_substeps = "auto": the gas step is the largest multiple of the DEM step that keeps
+# the gas Courant number, with the interstitial velocity of a packed bed U / EPS_PACKED, at most
+# AUTO_COURANT, and stays below AUTO_RELAXATION of a particle's drag relaxation time m / K in that
+# bed. `bench gas` measured substeps 5 to 50 (Courant 0.012 to 0.12 by this rule) and tolerance
+# to 1e-3 within the repeat's noise on the bed pressure drop.
+AUTO_COURANT = 0.1
+AUTO_RELAXATION = 0.1
+EPS_PACKED = 0.4
+
+
+def choose_substeps(scene, dem_dt: float) -> tuple[int, str]:
+    """(DEM steps per gas step, the rule that set it) for numerics.gas_substeps."""
+    setting = scene["numerics"]["gas_substeps"]
+    if setting != "auto":
+        return int(setting), "set in the scene"
+    g, d, p = scene["gas"], scene["domain"], scene["particles"]
+    nx, ny = g["cells"]
+    cell = min(d["width"] / nx, d["height"] / ny)
+    u = abs(g["inlet_velocity"]) / EPS_PACKED
+    bounds = {f"gas Courant number {AUTO_COURANT:g} at U / {EPS_PACKED:g}":
+              AUTO_COURANT * cell / u if u > 0 else math.inf}
+    if p["count"]:
+        r = p["radius"]
+        law = DRAG_LAWS.index(g["drag"])
+        k = particle_drag_coefficient(EPS_PACKED, u, r, g["density"], g["viscosity"], law)
+        bounds[f"{AUTO_RELAXATION:g} of the drag relaxation time"] = (
+            AUTO_RELAXATION * p["density"] * 4.0 / 3.0 * math.pi * r**3 / k)
+    rule = min(bounds, key=bounds.get)
+    if math.isinf(bounds[rule]):
+        return 1, "no gas flow and no particles: one DEM step"
+    return max(1, math.floor(bounds[rule] / dem_dt)), rule
 
 
 class GasPhase:
@@ -32,7 +65,7 @@ class GasPhase:
             alpha_u=n["gas_relaxation_velocity"], alpha_p=n["gas_relaxation_pressure"],
             tol=n["gas_tolerance"], max_iter=n["gas_max_iterations"], algorithm=n["gas_algorithm"],
             correctors=n["gas_piso_correctors"])
-        self.substeps = n["gas_substeps"]
+        self.substeps, self.substeps_rule = choose_substeps(scene, dem_dt)
         self.dt = self.substeps * dem_dt
         self.law = DRAG_LAWS.index(g["drag"])
         self.floor = g["void_fraction_floor"]
