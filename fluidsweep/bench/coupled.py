@@ -6,15 +6,15 @@ Two beds of 1 mm glass spheres (E x 1e-3, as the studies run them):
 - thesis: the thesis bed (2000 spheres, 30 x 510 x 1 mm), 10 x 170 cells, U = 1.0 m/s, from the
   settled bed of studies/umf-dry (`thesis-bed-settled.toml`, poured and settled 0.3 s gas off).
 Variants of each bed: `dem` (no [gas] table: the DEM alone on the settled bed), and the gas with
-each algorithm of `--algorithms` (numerics.gas_algorithm; gas_substeps `--substeps`, the other gas
-numerics at their defaults). Every gas variant first runs `--startup` s of gas from the settled
-bed, untimed (the plug's lift and collapse; it also compiles every kernel), and each timed round
-starts a fresh `Simulation` from that state (from the settled bed for `dem`), so a round times
-`--window` s of a bubbling bed. Rounds interleave the variants (each round starts with the next),
-and the table gives the median wall time per simulated second, the ratio to `dem`, the rounds'
-spread, and the gas steps' own share: wall time in `GasPhase.step` (deposition, the gas solve and
-the field refresh) per gas step, per cell and per pressure solve (SIMPLE: one per iteration; PISO:
-one per corrector).
+each algorithm of `--algorithms` (numerics.gas_algorithm; gas_substeps `--substeps`, default
+"auto"; the other gas numerics at their defaults). Every gas variant first runs `--startup` s of
+gas from the settled bed, untimed (the plug's lift and collapse; it also compiles every kernel),
+and each timed round starts a fresh `Simulation` from that state (from the settled bed for
+`dem`), so a round times `--window` s of a bubbling bed. Rounds interleave the variants (each
+round starts with the next), and the table gives the median wall time per simulated second, the
+ratio to `dem`, the rounds' spread, and the gas steps' own share: wall time in `GasPhase.step`
+(deposition, the gas solve and the field refresh) per gas step, per cell and per pressure solve
+(SIMPLE: one per iteration; PISO: one per corrector).
 """
 
 from __future__ import annotations
@@ -70,7 +70,8 @@ def variant_scene(base: dict, spec: dict | None, algorithm: str, substeps: int) 
     data["particles"].pop("velocities", None)
     if spec is not None:
         data["gas"] = {"inlet_velocity": spec["velocity"], "cells": spec["cells"], "startup_time": 0.0}
-        data["numerics"] = dict(data["numerics"], gas_algorithm=algorithm, gas_substeps=substeps)
+        data["numerics"] = dict(data["numerics"], gas_algorithm=algorithm,
+                                gas_substeps=substeps if substeps == "auto" else int(substeps))
     return Scene.from_dict(data)
 
 
@@ -114,7 +115,7 @@ def time_round(scene: Scene, start_state, window: float) -> dict:
         g = sim.gas
         solves = g.state.iterations - iterations0
         cells = g.grid.nx * g.grid.ny
-        row |= {"gas_share": clock.seconds / wall, "gas_steps": clock.steps,
+        row |= {"substeps": g.substeps, "gas_share": clock.seconds / wall, "gas_steps": clock.steps,
                 "gas_step_ms": 1e3 * clock.seconds / clock.steps,
                 "gas_ns_per_cell_step": 1e9 * clock.seconds / clock.steps / cells,
                 "p_solves_per_gas_step": solves / clock.steps,
@@ -123,7 +124,8 @@ def time_round(scene: Scene, start_state, window: float) -> dict:
 
 
 COLUMNS = {
-    "bed": "bed", "variant": "variant", "wall_per_sim_s": "wall s / simulated s (median)",
+    "bed": "bed", "variant": "variant", "substeps": "gas substeps",
+    "wall_per_sim_s": "wall s / simulated s (median)",
     "ratio_to_dem": "ratio to DEM alone", "spread_percent": "spread (%)", "gas_share": "gas share",
     "gas_step_ms": "ms / gas step", "gas_ns_per_cell_step": "ns / cell / gas step",
     "p_solves_per_gas_step": "p' solves / gas step", "gas_us_per_solve": "gas us / p' solve",
@@ -133,7 +135,8 @@ COLUMNS = {
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--beds", nargs="+", choices=sorted(BEDS), help="beds (default: both)")
     p.add_argument("--algorithms", nargs="+", default=["simple", "piso"], choices=["simple", "piso"])
-    p.add_argument("--substeps", type=int, default=20, help="numerics.gas_substeps of the gas variants")
+    p.add_argument("--substeps", default="auto",
+                   help='numerics.gas_substeps of the gas variants: "auto" (the default) or a count')
     p.add_argument("--startup", type=float, default=0.1, help="untimed gas before the rounds, s")
     p.add_argument("--window", type=float, default=0.02, help="simulated time per round, s")
     p.add_argument("--rounds", type=int, default=3, help="interleaved rounds")
@@ -168,7 +171,7 @@ def main(args) -> int:
             rows.append({"bed": bed, "variant": name, "n": state.n, **runs[-1], "wall_per_sim_s": med,
                          "ratio_to_dem": med / dem, "spread_percent": 100.0 * (max(times) - min(times)) / med,
                          "window_s": window, "rounds": args.rounds,
-                         "substeps": args.substeps if name != "dem" else None})
+                         "substeps": runs[-1].get("substeps")})
     table = markdown(rows, COLUMNS)
     write_csv(out / "coupled.csv", rows)
     (out / "coupled.json").write_text(json.dumps(rows, indent=2) + "\n")
