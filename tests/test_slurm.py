@@ -183,12 +183,14 @@ def test_slurm_client_exits_when_its_worker_job_is_cancelled(slurm, tmp_path, en
 
 
 @pytest.mark.parametrize(
-    "site",
-    [None, 'mpiexec = "srun --mpi=pmi2 -n {ranks}"\n'],
+    ("site", "ranks"),
+    [(None, 2), ('mpiexec = "srun --mpi=pmi2 -n {ranks}"\n', 2)],
     ids=["default-launcher", "srun-pmi2"],
 )
-def test_a_two_rank_case_under_run_sbatch(slurm, tmp_path, env, site):
-    """The pip mpich's ranks start as one run under its own mpiexec, and under srun with PMI2."""
+def test_a_two_rank_case_under_run_sbatch(slurm, tmp_path, env, site, ranks):
+    """The pip mpich's ranks make one run under its own mpiexec and under srun with PMI2. (Plain
+    `srun -n 2` starts two one-rank copies in one directory, which may or may not crash each other;
+    the study's ranks check fails such a case: tests/test_site.py.)"""
     study(tmp_path, "mpi", '"run.seed" = [0]', "[execution]\nranks_per_case = 2\n")
     flags = []
     if site:
@@ -200,4 +202,4 @@ def test_a_two_rank_case_under_run_sbatch(slurm, tmp_path, env, site):
     log = job_log(tmp_path, output)
     assert code == 0, log
     summary = pd.read_json(tmp_path / "run/summary.json", typ="series")
-    assert summary["status"] == "ok" and summary["ranks"] == 2, log
+    assert summary["status"] == "ok" and summary["ranks"] == ranks, log

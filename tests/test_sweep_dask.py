@@ -207,3 +207,18 @@ def test_adaptive_mode_brackets_a_synthetic_transition_to_its_tolerance(tmp_path
     assert results["status"].eq("ok").all() and len(results) == sum(line["cases"] for line in lines.values())
     again = run_study(study, tmp_path / "out", client, runner=synthetic_runner)  # same bisection, all done
     assert again.ran == [] and len(again.skipped) == len(results)
+
+
+def test_without_the_dashboard_dask_listens_on_localhost_only_and_serves_nothing(client):
+    """distributed always opens an HTTP listener: here on 127.0.0.1, and the scheduler's has no pages."""
+    import urllib.error
+    import urllib.request
+
+    scheduler = client.cluster.scheduler
+    assert scheduler.http_server.address == "127.0.0.1"
+    for path in ("health", "status", "api/v1"):
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(f"http://127.0.0.1:{scheduler.http_server.port}/{path}", timeout=10)
+        assert err.value.code == 404
+    workers = client.run(lambda dask_worker: dask_worker.http_server.address)
+    assert set(workers.values()) == {"127.0.0.1"}

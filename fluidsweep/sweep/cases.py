@@ -165,8 +165,8 @@ def settle(
         if got != ranks:
             return FAILED, (
                 f"the run reports ranks = {got}, but ranks_per_case = {ranks}: the MPI launcher started "
-                f"{got} independent one-rank copies instead of one {ranks}-rank run; use the launcher of "
-                "the MPI that mpi4py was built with (with the pip mpich under SLURM: "
+                f"separate copies of the run instead of one {ranks}-rank run; use the launcher of the MPI "
+                "that mpi4py was built with (with the pip mpich under SLURM: "
                 'mpiexec = "srun --mpi=pmi2 -n {ranks}" in the site file)'
             )
         return OK, None
