@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 pytestmark = pytest.mark.slurm
-JOB_TIMEOUT_S = 300
+JOB_TIMEOUT_S = 600  # a job's cases compile numba kernels where the cache is cold: minutes on a busy machine
 WORKER_TIMEOUT_S = 10  # --worker-timeout of the lost-workers test
 LOST_WITHIN_S = WORKER_TIMEOUT_S + 30  # polls every 5 s, then closes the cluster
 
@@ -97,8 +97,16 @@ def assert_quiet_success(log: str, out: Path):
     assert re.search(r"Scheduler at: +tcp://[\d.]+:\d+", scheduler) and ":8786" not in scheduler
 
 
+def probe_job(tmp_path) -> int:
+    done = subprocess.run(["sbatch", "--parsable", "-o", "/dev/null", "--wrap", "true"], cwd=tmp_path,
+                          capture_output=True, text=True, check=True)
+    return int(done.stdout.split(";")[0])
+
+
 def test_a_study_through_written_jobs_and_sbatch(slurm, tmp_path, env):
-    """Relative --out and study, sbatch from another folder: the written paths are absolute."""
+    """Relative --out and study, sbatch from another folder: the written paths are absolute. Then,
+    with nothing left to run, --slurm submits nothing: probe jobs just before and after it have
+    consecutive ids."""
     study(tmp_path, "one")
     fluidsweep(env, tmp_path, "sweep", "one.toml", "--out", "out", "--write-jobs", "jobs")
     (tmp_path / "elsewhere").mkdir()
@@ -108,6 +116,11 @@ def test_a_study_through_written_jobs_and_sbatch(slurm, tmp_path, env):
     results = pd.read_parquet(tmp_path / "out/results.parquet")
     assert len(results) == 2 and results["status"].eq("ok").all()
     assert_quiet_success(log, tmp_path / "out")
+
+    before = probe_job(tmp_path)
+    proc = fluidsweep(env, tmp_path, "sweep", "one.toml", "--out", "out", "--slurm")
+    assert "2 already done" in proc.stdout
+    assert probe_job(tmp_path) == before + 1
 
 
 def test_two_sweep_jobs_at_once_on_one_node(slurm, tmp_path, env):
@@ -135,22 +148,6 @@ def test_a_scheduler_that_cannot_start_ends_the_job_at_once_with_its_cause(slurm
     log = job_log(tmp_path, output)
     assert code != 0 and time.monotonic() - start < 60, log
     assert "the Dask scheduler did not start" in log and "no python here" in log
-
-
-def probe_job(tmp_path) -> int:
-    done = subprocess.run(["sbatch", "--parsable", "-o", "/dev/null", "--wrap", "true"], cwd=tmp_path,
-                          capture_output=True, text=True, check=True)
-    return int(done.stdout.split(";")[0])
-
-
-def test_nothing_left_to_run_submits_nothing(slurm, tmp_path, env):
-    """Job ids are consecutive: probe jobs just before and after show that --slurm submitted none."""
-    study(tmp_path, "done", '"run.seed" = [0]')
-    fluidsweep(env, tmp_path, "sweep", "done.toml", "--out", "out", "--workers", "1", "--quiet")
-    before = probe_job(tmp_path)
-    proc = fluidsweep(env, tmp_path, "sweep", "done.toml", "--out", "out", "--slurm")
-    assert "1 already done" in proc.stdout
-    assert probe_job(tmp_path) == before + 1
 
 
 def test_slurm_client_exits_when_its_worker_job_is_cancelled(slurm, tmp_path, env):
