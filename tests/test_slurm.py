@@ -25,7 +25,10 @@ LOST_WITHIN_S = WORKER_TIMEOUT_S + 30  # polls every 5 s, then closes the cluste
 def slurm_problem() -> str | None:
     if shutil.which("sbatch") is None:
         return "needs SLURM: sbatch is not on PATH (.ci/slurm-up starts a one-node cluster)"
-    proc = subprocess.run(["sinfo", "-h", "-o", "%T"], capture_output=True, text=True, timeout=30)
+    try:
+        proc = subprocess.run(["sinfo", "-h", "-o", "%T"], capture_output=True, text=True, timeout=15)
+    except subprocess.TimeoutExpired:
+        return "needs a SLURM that answers: sinfo did not within 15 s (no slurmctld, or no slurm.conf)"
     if proc.returncode or not re.search(r"idle|mixed|allocated", proc.stdout):
         return f"needs a SLURM node that takes jobs; sinfo says: {(proc.stdout + proc.stderr).strip()}"
     return None
