@@ -169,7 +169,11 @@ class WorkerWatch:
         seen = time.monotonic()
         while not self._stop.wait(POLL_S):
             ids = job_ids(self.cluster)
-            if self.client.scheduler_info()["workers"] or jobs_alive(ids):
+            try:
+                workers = self.client.scheduler_info()["workers"]
+            except OSError:  # a slow answer is not a lost cluster
+                workers = {"?": None}
+            if workers or jobs_alive(ids):
                 seen = time.monotonic()
             elif time.monotonic() - seen >= self.timeout:
                 self.lost = (
@@ -247,6 +251,8 @@ def _cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / study.name
     if args.retries is not None and args.retries < 0:
         raise StudyError(f"--retries {args.retries}: must be >= 0")
+    if args.worker_timeout <= 0:
+        raise StudyError(f"--worker-timeout {args.worker_timeout:g}: must be > 0 seconds")
     if args.shutdown_cluster and not args.scheduler:
         raise StudyError("--shutdown-cluster goes with --scheduler (the cluster it shuts down)")
     if study.commands["source"] == TRUSTED:
