@@ -4,7 +4,8 @@ A study file is data. What runs as a command lives here instead: `mpiexec`, the 
 cases with ranks_per_case > 1 ("{ranks}" is replaced), and `setup`, the shell lines at the top of
 every SLURM job. The file is `--site FILE`, else `$FLUIDSWEEP_SITE`, else
 `~/.config/fluidsweep/site.toml` when it exists; without one, cases use the MPI launcher that
-matches the running mpi4py (fluidsweep.parallel.launcher) and jobs get no set-up lines.
+matches the running mpi4py (fluidsweep.parallel.launcher), and job scripts put the Python
+environment that wrote them first on PATH.
 """
 
 from __future__ import annotations
