@@ -2,6 +2,8 @@
 tests/mpi_gas_case.py OUTFILE` writes (on rank 0) OUTFILE.npz with, per case, the gathered p, u_x,
 u_y, the SIMPLE iterations and residual histories of every step, the row bounds used, and the
 number of halo entries that differ from the gathered whole grid (0 when every halo is current).
+Every case runs with each of the CONTROLS: SIMPLE, and PISO with 2 and 3 correctors (3 takes the
+neighbour part twice, so the halos of du are exchanged between two neighbour parts too).
 
 The cases (also imported by the test for the serial reference):
 - channel: eps = 1, no drag, 8 x 40 cells, 2 steps from rest with inlet 0.1 m/s (Re = 68);
@@ -48,6 +50,8 @@ def bed():
 
 
 CASES = {"channel": channel, "bed": bed}
+CONTROLS = {"simple": SimpleControls(), "piso": SimpleControls(algorithm="piso"),
+            "piso3": SimpleControls(algorithm="piso", correctors=3)}
 
 
 def row_bounds(case: str, ny: int, k: int) -> list:
@@ -58,15 +62,15 @@ def row_bounds(case: str, ny: int, k: int) -> list:
     return [0] + [round(r * ny / k) + r % 2 for r in range(1, k)] + [ny]
 
 
-def run_serial(case: dict) -> dict:
+def run_serial(case: dict, controls: SimpleControls) -> dict:
     state = GasState(**{k: getattr(case["state"], k).copy() for k in ("p", "ux", "uy", "eps", "eps_old")})
-    reports = [step(case["grid"], state, case["dt"], case["props"], controls=SimpleControls(), **inputs)
+    reports = [step(case["grid"], state, case["dt"], case["props"], controls=controls, **inputs)
                for inputs in case["steps"]]
     return {"p": state.p, "ux": state.ux, "uy": state.uy, "iterations": [r.iterations for r in reports],
             "history": np.concatenate([r.history for r in reports])}
 
 
-def run_slabs(case: dict, comm, bounds) -> dict | None:
+def run_slabs(case: dict, comm, bounds, controls: SimpleControls) -> dict | None:
     from fluidsweep.parallel.gas_slabs import GasSlab
 
     slab = GasSlab.from_state(case["grid"], case["state"], comm, bounds)
@@ -77,7 +81,7 @@ def run_slabs(case: dict, comm, bounds) -> dict | None:
         for name, field in inputs.items():
             if field is not None:
                 own[name] = L.own_y_faces(field) if name in ("K_y", "Kvs_y") else L.own_cells(field)
-        reports.append(slab.step(case["dt"], case["props"], controls=SimpleControls(), **own))
+        reports.append(slab.step(case["dt"], case["props"], controls=controls, **own))
     whole = comm.bcast(slab.gather())
     halo = sum(int(np.sum(getattr(slab, name) != L.local_cells(getattr(whole, name))))
                for name in ("p", "ux", "eps", "eps_old"))
@@ -96,11 +100,12 @@ def main(outfile: str) -> None:
     comm = world()
     try:
         results = {}
-        for name, make in CASES.items():
-            case = make()
-            res = run_slabs(case, comm, row_bounds(name, case["grid"].ny, comm.size))
-            if res is not None:
-                results.update({f"{name}/{key}": value for key, value in res.items()})
+        for label, controls in CONTROLS.items():
+            for name, make in CASES.items():
+                case = make()
+                res = run_slabs(case, comm, row_bounds(name, case["grid"].ny, comm.size), controls)
+                if res is not None:
+                    results.update({f"{label}/{name}/{key}": value for key, value in res.items()})
         if comm.root:
             np.savez(outfile, ranks=comm.size, **results)
     except Exception as exc:  # noqa: BLE001 - every rank must stop, not wait in a collective

@@ -219,15 +219,16 @@ def test_checkpoint_on_two_ranks_resumes_on_three(dry, mpirun):
     assert history(tmp / "serial") == history(out)
 
 
-def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun):
+@pytest.mark.parametrize("algorithm", ["simple", "piso"])
+def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun, algorithm):
     """A fluidised bed with the gas's 13 cell rows on 3 slabs (fluidsweep/parallel/gas_phase.py):
-    the deposition and the SIMPLE step give the serial numbers, so the pressure drop and the mixing
-    are the serial run's exactly."""
+    the deposition and the SIMPLE or PISO step give the serial numbers, so the pressure drop and
+    the mixing are the serial run's exactly."""
     data = {
         "domain": {"width": 0.012, "height": 0.04, "thickness": T},
         "particles": {"count": 120},
         "gas": {"inlet_velocity": 1.5, "startup_time": 0.005},
-        "numerics": {"stiffness_scale": 1e-3, "gas_substeps": 10},
+        "numerics": {"stiffness_scale": 1e-3, "gas_substeps": 10, "gas_algorithm": algorithm},
         "run": {"settle_time": 0.01, "duration": 0.03, "output_interval": 0.002},
         "parallel": {"slab_axis": "y"},
     }

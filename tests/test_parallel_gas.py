@@ -1,10 +1,11 @@
-"""The gas's SIMPLE step on slabs of cell rows (fluidsweep/parallel/gas_slabs.py, issue 5) against the
-serial `solver.step`, on 1 rank in this process (`SerialComm`, the path `mpiexec -n 1` takes too)
-and on K = 2..4 ranks under mpiexec (oversubscribed on two cores) through tests/mpi_gas_case.py.
+"""The gas's SIMPLE and PISO steps on slabs of cell rows (fluidsweep/parallel/gas_slabs.py, issue 5)
+against the serial `solver.step`, on 1 rank in this process (`SerialComm`, the path `mpiexec -n 1`
+takes too) and on K = 2..4 ranks under mpiexec (oversubscribed on two cores) through tests/mpi_gas_case.py.
 
 Bound asserted (the module docstring's contract): p, u_x, u_y, the SIMPLE iteration counts and the
 residual histories (mass, u_x, u_y) are bit-identical to the serial step's on any K, because every
-global sum is taken in row order on both sides. Every halo entry equals the owner's value.
+global sum is taken in row order on both sides; for SIMPLE and for PISO with 2 and 3 correctors
+(mpi_gas_case.CONTROLS). Every halo entry equals the owner's value.
 
 The deposition onto the slabs is tested in the coupled runs of tests/test_parallel.py.
 """
@@ -27,7 +28,8 @@ SCRIPT = Path(__file__).parent / "mpi_gas_case.py"
 
 @pytest.fixture(scope="module")
 def serial():
-    return {name: cases.run_serial(make()) for name, make in cases.CASES.items()}
+    return {(label, name): cases.run_serial(make(), controls)
+            for label, controls in cases.CONTROLS.items() for name, make in cases.CASES.items()}
 
 
 def assert_same_as_serial(res: dict, ref: dict, label: str):
@@ -36,11 +38,12 @@ def assert_same_as_serial(res: dict, ref: dict, label: str):
     np.testing.assert_array_equal(res["history"], ref["history"], err_msg=f"{label}: residuals")
 
 
-def test_one_slab_is_the_serial_step(serial):
+@pytest.mark.parametrize("label", list(cases.CONTROLS))
+def test_one_slab_is_the_serial_step(serial, label):
     for name, make in cases.CASES.items():
         case = make()
-        res = cases.run_slabs(case, SerialComm(), [0, case["grid"].ny])
-        assert_same_as_serial(res, serial[name], name)
+        res = cases.run_slabs(case, SerialComm(), [0, case["grid"].ny], cases.CONTROLS[label])
+        assert_same_as_serial(res, serial[label, name], f"{label} {name}")
         assert res["halo_mismatches"] == 0
 
 
@@ -50,10 +53,11 @@ def test_k_ranks_give_the_serial_step(serial, tmp_path, k, mpirun):
     mpirun.python(k, SCRIPT, out, timeout=120)
     data = np.load(out.with_suffix(".npz"))
     assert int(data["ranks"]) == k
-    for name in cases.CASES:
-        res = {key.split("/", 1)[1]: data[key] for key in data.files if key.startswith(f"{name}/")}
+    for label, name in serial:
+        prefix = f"{label}/{name}/"
+        res = {key.removeprefix(prefix): data[key] for key in data.files if key.startswith(prefix)}
         assert len(res["bounds"]) == k + 1
-        assert_same_as_serial(res, serial[name], f"{name} on {k} ranks")
+        assert_same_as_serial(res, serial[label, name], f"{label} {name} on {k} ranks")
         assert int(res["halo_mismatches"]) == 0
 
 

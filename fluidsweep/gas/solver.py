@@ -240,11 +240,18 @@ def boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol, secti
         ux[j, nx] = 0.0
     for i in range(nx):
         uy[0, i] = inlet / ey[0, i]
-    d_eps = eps - eps_old
+    outflow, flux_ref = global_balance(eps - eps_old, rho, inv_dt, inlet, vol, section)
+    return outflow, ey[ny] * ay, flux_ref
+
+
+@njit(cache=True, error_model="numpy")
+def global_balance(d_eps, rho, inv_dt, inlet, vol, section):
+    """The outlet's volume flow (m^3/s) and the flux scale of the mass residual (`boundary_values`)
+    from eps - eps_old of the whole grid (the slab step gathers it)."""
     inflow = inlet * section
     outflow = inflow - row_order_sum(d_eps) * vol * inv_dt
     flux_ref = rho * max(abs(inflow), row_order_sum(np.abs(d_eps)) * vol * inv_dt, 1e-300)
-    return outflow, ey[ny] * ay, flux_ref
+    return outflow, flux_ref
 
 
 @njit(cache=True, error_model="numpy")
@@ -342,6 +349,35 @@ def simple_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho
 
 
 @njit(cache=True, error_model="numpy")
+def neighbour_part_x(nb, du, a_e, a_w, a_n, a_s, a_p, j0, j1):
+    """PISO's neighbour part sum a_nb du_nb / a_P of a u_x correction du on the rows j0..j1-1 (the
+    interior x faces of each); a neighbour row outside the array is a boundary (no coefficient)."""
+    m, nx = du.shape[0], du.shape[1] - 1
+    for j in range(j0, j1):
+        for i in range(1, nx):
+            acc = a_w[j, i] * du[j, i - 1] + a_e[j, i] * du[j, i + 1]
+            if j > 0:
+                acc += a_s[j, i] * du[j - 1, i]
+            if j + 1 < m:
+                acc += a_n[j, i] * du[j + 1, i]
+            nb[j, i] = acc / a_p[j, i]
+
+
+@njit(cache=True, error_model="numpy")
+def neighbour_part_y(nb, du, a_e, a_w, a_n, a_s, a_p, j0, j1):
+    """`neighbour_part_x` for a u_y correction du on the y faces j0..j1-1 (interior faces only)."""
+    nx = du.shape[1]
+    for j in range(j0, j1):
+        for i in range(nx):
+            acc = a_s[j, i] * du[j - 1, i] + a_n[j, i] * du[j + 1, i]
+            if i > 0:
+                acc += a_w[j, i] * du[j, i - 1]
+            if i + 1 < nx:
+                acc += a_e[j, i] * du[j, i + 1]
+            nb[j, i] = acc / a_p[j, i]
+
+
+@njit(cache=True, error_model="numpy")
 def piso_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
                 inlet, dx, dy, depth, width, correctors, sweeps, history):
     """One gas step by PISO (Issa 1986), compiled whole: a momentum predictor with the coefficients
@@ -383,22 +419,8 @@ def piso_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, 
     du_y, nb_y = np.zeros((ny + 1, nx)), np.zeros((ny + 1, nx))
     for c in range(correctors + 1):
         if 0 < c < correctors:  # the neighbour part of the previous correction du (Jacobi)
-            for j in range(ny):
-                for i in range(1, nx):
-                    acc = aw_x[j, i] * du_x[j, i - 1] + ae_x[j, i] * du_x[j, i + 1]
-                    if j > 0:
-                        acc += as_x[j, i] * du_x[j - 1, i]
-                    if j + 1 < ny:
-                        acc += an_x[j, i] * du_x[j + 1, i]
-                    nb_x[j, i] = acc / ap_x[j, i]
-            for j in range(1, ny):
-                for i in range(nx):
-                    acc = as_y[j, i] * du_y[j - 1, i] + an_y[j, i] * du_y[j + 1, i]
-                    if i > 0:
-                        acc += aw_y[j, i] * du_y[j, i - 1]
-                    if i + 1 < nx:
-                        acc += ae_y[j, i] * du_y[j, i + 1]
-                    nb_y[j, i] = acc / ap_y[j, i]
+            neighbour_part_x(nb_x, du_x, ae_x, aw_x, an_x, as_x, ap_x, 0, ny)
+            neighbour_part_y(nb_y, du_y, ae_y, aw_y, an_y, as_y, ap_y, 1, ny)
             ux += nb_x
             uy += nb_y
         if c < correctors:

@@ -10,7 +10,7 @@ A gas step, collectively:
    rows: every node sums the same particles in the same order as one rank, so the void fraction
    and the drag fields are the serial ones bit for bit (forwarding particles instead of
    reverse-summing partial halo sums, which would add the same terms in another order);
-3. the slabs take the SIMPLE step (`GasSlab.step`: the serial step's numbers on any K);
+3. the slabs take the SIMPLE or PISO step (`GasSlab.step`: the serial step's numbers on any K);
 4. the owned rows of p, u and eps are gathered onto every rank, which refreshes the fields the
    particles sample between gas steps (eps, u, grad p: the whole grid, a few thousand cells).
 The whole-grid `state` held on every rank after each step is what the outputs and checkpoints
@@ -46,10 +46,6 @@ class SlabGasPhase(GasPhase):
 
     def __init__(self, scene, dem_dt: float, comm):
         super().__init__(scene, dem_dt)
-        if self.controls.algorithm != "simple":
-            raise DecompositionError(
-                f'numerics.gas_algorithm = "{self.controls.algorithm}" runs on one rank only so far; '
-                'on several ranks use gas_algorithm = "simple"')
         self.comm = comm
         self.bounds = row_bounds(self.grid.ny, comm.size)
         self.layout = SlabLayout.of(self.grid, self.bounds, comm.rank, comm.size)

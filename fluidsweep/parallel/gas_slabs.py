@@ -1,4 +1,5 @@
-"""The gas's SIMPLE step on slabs of cell rows (issue 5), one slab per MPI rank.
+"""The gas's step on slabs of cell rows (issue 5), one slab per MPI rank: SIMPLE or PISO, as
+`SimpleControls.algorithm` says.
 
 Rank r of K owns the cell rows [row_bounds[r], row_bounds[r + 1]) of the ny rows (each slab at least
 2 rows), their u_x rows and the y faces j of its rows (face j is the bottom face of row j; the top
@@ -9,27 +10,41 @@ face l + off; the serial kernels of `fluidsweep.gas.solver` then run unchanged o
 and give the serial numbers on the owned rows, because every stencil of an owned point reaches one
 row (face) at most into the halo. The step is `solver.step` with, in order:
 
-- at the start: the halo rows of eps and eps_old, then the halo faces of eps_f (y), refreshed;
-  sum(eps - eps_old) and sum |eps - eps_old| (the outlet flow and the flux scale) taken on the
-  gathered whole grid, so they have the serial bits;
+- at the start (both algorithms, `GasSlab._begin`): the halo rows of eps and eps_old, then the halo
+  faces of eps_f (y), refreshed; one gather of the input checks and of eps - eps_old, so that
+  sum(eps - eps_old) and sum |eps - eps_old| (the outlet flow and the flux scale,
+  `solver.global_balance`) are taken on the whole grid with the serial bits;
 - momentum: the red-black sweeps of `linear.rb_gauss_seidel`, one colour at a time, u_x and u_y
   together (they do not couple within the sweeps), with a halo refresh after every colour, so that
-  each colour sees exactly the values it sees on one rank;
+  each colour sees exactly the values it sees on one rank (`GasSlab._sweeps`);
 - the outlet correction uy[ny] on the top rank (its sums lie within its top row);
-- one gather per SIMPLE iteration of the p' face coefficients and b' of the owned rows, the
-  momentum residuals and scales per owned row and max |eps_f u_y| (every rank gets every rank's
-  block): every rank then solves the whole p' system with `linear.PressureSolver` (a global solve,
-  so the answer cannot depend on K) and updates its owned and halo p; u_x, u_y take the correction
-  and their halos are refreshed;
+- the p' system: one allgather (`GasSlab._allgather_rows`) of the owned rows' p' face
+  coefficients and b', max |eps_f u_y| and, where the step needs them, the momentum residuals and
+  scales per owned row (every rank gets every rank's block, in row order): every rank then solves
+  the whole p' system with `linear.PressureSolver` (a global solve, so the answer cannot depend on
+  K) and updates its owned and halo p; u_x, u_y take the correction and their halos are refreshed;
 - the pressure reference p -= mean(p[ny-1]): every rank carries a copy of the top row of p, updated
   with the same operations as the top rank's own row, so the shift has the same bits everywhere and
-  needs no broadcast per iteration.
+  needs no broadcast per correction.
+
+SIMPLE (`solver.simple_kernel`): per outer iteration the momentum residuals at the iterate, the
+under-relaxed sweeps, the outlet, one gather (p' coefficients, b', residual rows) and the correction
+with alpha_p, until the residuals are below tol.
+
+PISO (`solver.piso_kernel`): the predictor is the sweeps above with a_P and b (no relaxation) at the
+old fields and p; d and the p' coefficients are gathered once, with the first b'. Each correction
+c = 0 .. correctors - 1: for c > 0 the neighbour part sum a_nb du_nb / a_P of the previous correction
+du (`solver.neighbour_part_x`, `_y` on the owned rows, which reach one row into the halos of du) is
+added to u, whose halos are then refreshed; the outlet; the imbalance gathered; the p' solve (one
+factor for the step); u += u' and du = neighbour part + u', with the halos of u and, where another
+neighbour part follows, of du refreshed; p += p'. After the last correction one gather takes the
+final imbalance and the momentum residual rows of the final fields in the predictor's equations.
 
 Accuracy contract: p, u_x, u_y, the iteration counts and all residuals equal the serial step's
-(`solver.simple_kernel`) bit for bit on any number of ranks: every field-changing operation is the
-serial one on the same operands, and every global sum is `linear.row_order_sum` over whole-grid
-arrays or over per-row partial sums gathered in row order, the order the serial kernel sums in. On
-one rank (`SerialComm`) everything is the serial step's.
+(`solver.simple_kernel`, `solver.piso_kernel`) bit for bit on any number of ranks: every
+field-changing operation is the serial one on the same operands, and every global sum is
+`linear.row_order_sum` over whole-grid arrays or over per-row partial sums gathered in row order,
+the order the serial kernels sum in. On one rank (`SerialComm`) everything is the serial step's.
 
 The particles' deposition onto the slabs is `parallel.gas_phase`.
 """
@@ -50,8 +65,13 @@ from fluidsweep.gas.solver import (
     SimpleControls,
     StepReport,
     _field,
+    add_pressure_force,
+    correction_factors,
+    global_balance,
     mass_fluxes,
     mass_imbalance,
+    neighbour_part_x,
+    neighbour_part_y,
     outlet_velocity,
     ux_coefficients,
     uy_coefficients,
@@ -157,7 +177,7 @@ def _top_row(comm, layout: SlabLayout, p: np.ndarray) -> np.ndarray:
 
 class GasSlab:
     """One rank's share of the gas: p, u_x, u_y, eps, eps_old on its owned and halo rows/faces, and
-    `step`, the SIMPLE step of `solver.step` done collectively by all ranks."""
+    `step`, the SIMPLE or PISO step of `solver.step` done collectively by all ranks."""
 
     def __init__(self, grid: Grid, comm, row_bounds, p, ux, uy, eps, eps_old, time=0.0, steps=0,
                  iterations=0, last_iterations=0):
@@ -223,9 +243,18 @@ class GasSlab:
              Kvs_y=None, controls: SimpleControls | None = None) -> StepReport:
         """`solver.step` on the slabs, called by every rank with its owned part of the inputs: eps and
         eps_old (default: the slab's eps) on the owned rows (n, nx), K_x and Kvs_x on the owned rows
-        (n, nx + 1), K_y and Kvs_y on the owned y faces (n, or n + 1 on the top rank, by nx). Every
-        rank returns the same report; errors are raised on every rank."""
+        (n, nx + 1), K_y and Kvs_y on the owned y faces (n, or n + 1 on the top rank, by nx). SIMPLE
+        or PISO as controls.algorithm says. Every rank returns the same report; errors are raised on
+        every rank."""
         controls = controls or SimpleControls()
+        s = self._begin(dt, props, eps, eps_old, K_x, K_y, Kvs_x, Kvs_y)
+        take = self._piso if controls.algorithm == "piso" else self._simple
+        converged, history = take(s, controls)
+        return self._finish(s, dt, controls, converged, history)
+
+    def _begin(self, dt, props, eps, eps_old, K_x, K_y, Kvs_x, Kvs_y) -> _Step:
+        """The start of either step: the inputs checked and given their halos, one gather of the
+        checks and of eps - eps_old, the face void fractions and the boundary values."""
         grid, L = self.grid, self.layout
         nx, m, n, nf = grid.nx, L.m, L.n, L.n + L.top
         rows, faces = L.rows, L.faces
@@ -249,104 +278,119 @@ class GasSlab:
                        and np.all(own_old <= 1))
         bad_k = bool(np.any(kx < 0) or np.any(ky < 0))
         # One gather: the input checks and eps - eps_old of the whole grid (serial sums, serial bits).
-        send = np.concatenate(([bad_eps, bad_k], (own_eps - own_old).ravel()))
-        blocks = _allgather_blocks(self.comm, send, [2 + L.owned_rows(r) * nx for r in range(L.size)])
-        if any(blk[0] for blk in blocks):
+        heads, (d_eps,) = self._allgather_rows([bad_eps, bad_k], cells=(own_eps - own_old,))
+        if heads[:, 0].any():
             raise ValueError("void fractions must lie in (0, 1]")
-        if any(blk[1] for blk in blocks):
+        if heads[:, 1].any():
             raise ValueError("drag coefficients K must be >= 0")
-        d_eps = np.concatenate([blk[2:] for blk in blocks]).reshape(grid.ny, nx)
 
-        rho, mu = props.density, props.viscosity
         inv_dt = 0.0 if math.isinf(dt) else 1.0 / dt
-        dx, dy, depth, vol = grid.dx, grid.dy, grid.depth, grid.cell_volume
-        ax, ay = dy * depth, dx * depth
         ex, ey = x_face_average(eps_l), y_face_average(eps_l)
-        ex_old, ey_old = x_face_average(eps_old_l), y_face_average(eps_old_l)
         self.exchange(faces=(ey,))  # eps_f on the halo face below needs eps two rows down
-        ux_old, uy_old = self.ux, self.uy
-
-        ux, uy, p, p_top = self.ux.copy(), self.uy.copy(), self.p.copy(), self._p_top.copy()
+        ux, uy = self.ux.copy(), self.uy.copy()
         ux[:, 0] = ux[:, -1] = 0.0
         if L.bottom:
             uy[0] = props.inlet_velocity / ey[0]
-        inflow = props.inlet_velocity * grid.width * depth
-        outflow = inflow - row_order_sum(d_eps) * vol * inv_dt
-        out_area = ey[-1] * ay
-        flux_ref = rho * max(abs(inflow), row_order_sum(np.abs(d_eps)) * vol * inv_dt, 1e-300)
+        outflow, flux_ref = global_balance(d_eps, props.density, inv_dt, props.inlet_velocity,
+                                           grid.cell_volume, grid.width * grid.depth)
+        return _Step(props, inv_dt, eps_l, eps_old_l, ex, ey, x_face_average(eps_old_l),
+                     y_face_average(eps_old_l), kx, ky, kvx, kvy, ux, uy, self.p.copy(), self._p_top.copy(),
+                     outflow, ey[-1] * (grid.dx * grid.depth), flux_ref)
 
-        # Unknown rows in the local frame: u_x on the owned rows, u_y on the owned interior faces.
-        xj0, xj1 = L.lo, L.lo + n
-        yj0, yj1 = L.lo + L.bottom, L.lo + n
-        counts = [1 + L.owned_rows(r) * (2 * nx + 3) + L.owned_faces(r) * (nx + 2) for r in range(L.size)]
-        rows_x, rows_y = np.zeros((2, m)), np.zeros((2, m + 1))
-        alpha_u, alpha_p = controls.alpha_u, controls.alpha_p
+    def _simple(self, s: _Step, controls: SimpleControls):
+        """The SIMPLE iterations (`solver.simple_kernel`): (converged, residual history)."""
+        L, rows, faces = self.layout, self.layout.rows, self.layout.faces
+        alpha_u = controls.alpha_u
         history = []
-        converged = False
         pressure = PressureSolver()  # as in solver.step: the same systems give the same bits
         for it in range(1, controls.max_iter + 1):
-            fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
-            cx = ux_coefficients(ux_old, fx, fy, eps_l, ex_old, kx, kvx, mu, rho * inv_dt, dx, dy, depth)
-            cy = uy_coefficients(uy_old, fx, fy, eps_l, ey, ey_old, ky, kvy, mu, rho * inv_dt,
-                                 rho * props.gravity, dx, dy, depth)
-            bx = cx[5].copy()
-            bx[:, 1:-1] += ex[:, 1:-1] * (p[:, :-1] - p[:, 1:]) * ax
-            by = cy[5].copy()
-            by[1:-1] += ey[1:-1] * (p[:-1] - p[1:]) * ay
-            residual_rows(ux, *cx[:5], bx, xj0, xj1, 1, nx, rows_x[0], rows_x[1])
-            residual_rows(uy, *cy[:5], by, yj0, yj1, 0, nx, rows_y[0], rows_y[1])
-
+            cx, cy, bx, by = self._momentum_equations(s)
+            rows_x, rows_y = self._residual_rows(s, cx, cy, bx, by)
             apx, apy = cx[4] / alpha_u, cy[4] / alpha_u
-            bx_relaxed = bx + (1 - alpha_u) * apx * ux
-            by_relaxed = by + (1 - alpha_u) * apy * uy
-            for _ in range(controls.momentum_sweeps):
-                for colour in range(2):
-                    rb_half_sweep(ux, *cx[:4], apx, bx_relaxed, xj0, xj1, 1, nx, (colour + L.off) & 1)
-                    rb_half_sweep(uy, *cy[:4], apy, by_relaxed, yj0, yj1, 0, nx, (colour + L.off) & 1)
-                    self.exchange(rows=(ux,), faces=(uy,))
+            self._sweeps(s, cx, cy, apx, apy, bx + (1 - alpha_u) * apx * s.ux,
+                         by + (1 - alpha_u) * apy * s.uy, controls.momentum_sweeps)
             if L.top:
-                outlet_velocity(uy, out_area, outflow)
+                outlet_velocity(s.uy, s.out_area, s.outflow)
 
-            d_x = np.zeros((m, nx + 1))
-            d_x[:, 1:-1] = ex[:, 1:-1] * ax / apx[:, 1:-1]
-            d_y = np.zeros((m + 1, nx))
-            d_y[1:-1] = ey[1:-1] * ay / apy[1:-1]
-            fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
-            imbalance = mass_imbalance(fx, fy, eps_l, eps_old_l, rho * inv_dt, vol)
-            send = np.concatenate(([np.max(np.abs(ey[faces] * uy[faces]))], rows_x[:, rows].ravel(),
-                                   rows_y[:, faces].ravel(), (rho * ex[rows] * ax * d_x[rows]).ravel(),
-                                   imbalance[rows].ravel(), (rho * ey[faces] * ay * d_y[faces]).ravel()))
-            c_x, imb, c_y, res_rows_x, res_rows_y, vmax = self._whole_system(
-                _allgather_blocks(self.comm, send, counts))
-            res_x, scale_x = row_order_sum(res_rows_x[0]), row_order_sum(res_rows_x[1])
-            res_y, scale_y = row_order_sum(res_rows_y[0]), row_order_sum(res_rows_y[1])
-            scale = max(scale_x + scale_y, 1e-300)
-            flux_scale = max(flux_ref, rho * vmax * grid.width * depth)
-            r_mass = row_order_sum(np.abs(imb)) / flux_scale
-            r_x, r_y = res_x / scale, res_y / scale
+            d_x, d_y, c_x, c_y = self._correction_factors(s, apx, apy)
+            imbalance, vmax = self._imbalance(s)
+            heads, (c_x, imb, res_x, c_y, res_y) = self._allgather_rows(
+                [vmax], cells=(c_x, imbalance[rows], rows_x[:, rows].T),
+                faces=(c_y, rows_y[:, faces].T))
+            r_mass = self._mass_residual(s, imb, heads)
+            r_x, r_y = _momentum_residuals(res_x, res_y)
             history.append((r_mass, r_x, r_y))
             p_corr = pressure.solve(c_x, c_y, -imb)
             if not (all(map(math.isfinite, (r_mass, r_x, r_y))) and np.all(np.isfinite(p_corr))):
                 raise GasDiverged(f"gas fields not finite at SIMPLE iteration {it} of step {self.steps + 1}")
-            pc = p_corr[L.off:L.off + m]
-            ux[:, 1:-1] += d_x[:, 1:-1] * (pc[:, :-1] - pc[:, 1:])
-            uy[1:-1] += d_y[1:-1] * (pc[:-1] - pc[1:])
-            self.exchange(rows=(ux,), faces=(uy,))
-            p += alpha_p * pc
-            p_top += alpha_p * p_corr[-1]
-            shift = row_order_sum(p_top) / nx
-            p -= shift
-            p_top -= shift
+            dux, duy = self._velocity_corrections(d_x, d_y, p_corr)
+            s.ux[:, 1:-1] += dux
+            s.uy[1:-1] += duy
+            self.exchange(rows=(s.ux,), faces=(s.uy,))
+            self._correct_pressure(s, p_corr, controls.alpha_p)
             if max(r_mass, r_x, r_y) < controls.tol:
-                converged = True
-                break
+                return True, history
+        return False, history
 
-        finite = np.all(np.isfinite(p)) and np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))
+    def _piso(self, s: _Step, controls: SimpleControls):
+        """The PISO step (`solver.piso_kernel`): (converged, residual history). Beyond SIMPLE's
+        exchanges, the corrections du get their halos after each correction that the neighbour part
+        follows, and u after each neighbour part."""
+        L, rows, faces = self.layout, self.layout.rows, self.layout.faces
+        correctors = controls.correctors
+        cx, cy, bx, by = self._momentum_equations(s)
+        self._sweeps(s, cx, cy, cx[4], cy[4], bx, by, controls.momentum_sweeps)  # the predictor
+        d_x, d_y, c_x, c_y = self._correction_factors(s, cx[4], cy[4])
+        du_x, nb_x = np.zeros_like(s.ux), np.zeros_like(s.ux)
+        du_y, nb_y = np.zeros_like(s.uy), np.zeros_like(s.uy)
+        xj0, xj1, yj0, yj1 = self._unknown_rows()
+        history = np.zeros((correctors + 1, 3))
+        pressure = PressureSolver()
+        for c in range(correctors + 1):
+            if 0 < c < correctors:  # the neighbour part of the previous correction du (Jacobi)
+                neighbour_part_x(nb_x, du_x, *cx[:5], xj0, xj1)
+                neighbour_part_y(nb_y, du_y, *cy[:5], yj0, yj1)
+                s.ux += nb_x
+                s.uy += nb_y
+                self.exchange(rows=(s.ux,), faces=(s.uy,))
+            if c < correctors and L.top:
+                outlet_velocity(s.uy, s.out_area, s.outflow)
+            imbalance, vmax = self._imbalance(s)
+            cells, fcs = (imbalance[rows],), ()
+            if c == 0:  # the p' matrix: d does not change within the step
+                cells, fcs = (imbalance[rows], c_x), (c_y,)
+            elif c == correctors:  # the splitting error: final fields in the predictor's equations
+                rows_x, rows_y = self._residual_rows(s, cx, cy, *self._pressure_force(s, cx, cy))
+                cells, fcs = (imbalance[rows], rows_x[:, rows].T), (rows_y[:, faces].T,)
+            heads, whole = self._allgather_rows([vmax], cells=cells, faces=fcs)
+            history[c, 0] = self._mass_residual(s, whole[0], heads)
+            if not math.isfinite(history[c, 0]):
+                raise GasDiverged(f"gas fields not finite at PISO correction {c} of step {self.steps + 1}")
+            if c == correctors:
+                history[c, 1:] = _momentum_residuals(whole[1], whole[2])
+                break
+            if c == 0:
+                c_x, c_y = whole[1], whole[2]
+            p_corr = pressure.solve(c_x, c_y, -whole[0])
+            dux, duy = self._velocity_corrections(d_x, d_y, p_corr)
+            s.ux[:, 1:-1] += dux
+            du_x[:, 1:-1] = nb_x[:, 1:-1] + dux
+            s.uy[1:-1] += duy
+            du_y[1:-1] = nb_y[1:-1] + duy
+            more = c + 1 < correctors
+            self.exchange(rows=(s.ux, du_x) if more else (s.ux,), faces=(s.uy, du_y) if more else (s.uy,))
+            self._correct_pressure(s, p_corr, 1.0)
+        return bool(history[correctors, 0] < 1e-9), [tuple(map(float, h)) for h in history]
+
+    def _finish(self, s: _Step, dt: float, controls: SimpleControls, converged: bool, history: list):
+        """The end of either step: the finite check on every rank, the report, the new state."""
+        finite = np.all(np.isfinite(s.p)) and np.all(np.isfinite(s.ux)) and np.all(np.isfinite(s.uy))
         if self.comm.max_(np.array([0.0 if finite else 1.0]))[0] > 0:
             raise GasDiverged(f"gas fields not finite after step {self.steps + 1}")
-        report = StepReport(converged, it, r_mass, r_x, r_y, controls.tol, history)
-        self.p, self.ux, self.uy, self._p_top = p, ux, uy, p_top
-        self.eps, self.eps_old = eps_l, eps_old_l
+        it = len(history) if controls.algorithm == "simple" else controls.correctors
+        report = StepReport(converged, it, *history[-1], controls.tol, history)
+        self.p, self.ux, self.uy, self._p_top = s.p, s.ux, s.uy, s.p_top
+        self.eps, self.eps_old = s.eps, s.eps_old
         self.time += 0.0 if math.isinf(dt) else dt
         self.steps += 1
         self.iterations += it
@@ -355,21 +399,140 @@ class GasSlab:
             raise GasNotConverged(report.message)
         return report
 
-    def _whole_system(self, blocks: list):
-        """The per-iteration gather unpacked into whole-grid arrays, rows in order: the p'
-        coefficients c_x, c_y and mass imbalance, the momentum residuals and scales per row of u_x
-        (2, ny) and of u_y faces (2, ny + 1), and the global max |eps_f u_y|."""
-        L, nx = self.layout, self.grid.nx
-        c_x, imb, c_y, res_x, res_y = [], [], [], [], []
-        vmax = 0.0
-        for r, blk in enumerate(blocks):
-            nr, nf = L.owned_rows(r), L.owned_faces(r)
-            vmax = max(vmax, blk[0])
-            parts = np.split(blk[1:], np.cumsum([2 * nr, 2 * nf, nr * (nx + 1), nr * nx]))
-            res_x.append(parts[0].reshape(2, nr))
-            res_y.append(parts[1].reshape(2, nf))
-            c_x.append(parts[2].reshape(nr, nx + 1))
-            imb.append(parts[3].reshape(nr, nx))
-            c_y.append(parts[4].reshape(nf, nx))
-        return (np.concatenate(c_x), np.concatenate(imb), np.concatenate(c_y),
-                np.concatenate(res_x, axis=1), np.concatenate(res_y, axis=1), float(vmax))
+    def _unknown_rows(self):
+        """The unknowns' rows in the local frame: u_x on the owned rows, u_y on the owned interior
+        faces (xj0, xj1, yj0, yj1)."""
+        L = self.layout
+        return L.lo, L.lo + L.n, L.lo + L.bottom, L.lo + L.n
+
+    def _momentum_equations(self, s: _Step):
+        """The coefficients of u_x and u_y at the current fields (the tuples of `ux_coefficients`,
+        `uy_coefficients`) and their sources with the pressure force of the current p."""
+        g, rho = self.grid, s.props.density
+        fx, fy = mass_fluxes(s.ux, s.uy, s.ex, s.ey, rho, g.dy * g.depth, g.dx * g.depth)
+        cx = ux_coefficients(self.ux, fx, fy, s.eps, s.ex_old, s.kx, s.kvx, s.props.viscosity,
+                             rho * s.inv_dt, g.dx, g.dy, g.depth)
+        cy = uy_coefficients(self.uy, fx, fy, s.eps, s.ey, s.ey_old, s.ky, s.kvy, s.props.viscosity,
+                             rho * s.inv_dt, rho * s.props.gravity, g.dx, g.dy, g.depth)
+        return (cx, cy, *self._pressure_force(s, cx, cy))
+
+    def _pressure_force(self, s: _Step, cx, cy):
+        """The sources b of cx, cy with the pressure force of the current p added (new arrays)."""
+        g = self.grid
+        bx, by = cx[5].copy(), cy[5].copy()
+        add_pressure_force(bx, by, s.p, s.ex, s.ey, g.dy * g.depth, g.dx * g.depth)
+        return bx, by
+
+    def _residual_rows(self, s: _Step, cx, cy, bx, by):
+        """Momentum residuals and scales per local row of u_x (2, m) and y face (2, m + 1)."""
+        xj0, xj1, yj0, yj1 = self._unknown_rows()
+        rows_x, rows_y = np.zeros((2, self.layout.m)), np.zeros((2, self.layout.m + 1))
+        residual_rows(s.ux, *cx[:5], bx, xj0, xj1, 1, self.grid.nx, rows_x[0], rows_x[1])
+        residual_rows(s.uy, *cy[:5], by, yj0, yj1, 0, self.grid.nx, rows_y[0], rows_y[1])
+        return rows_x, rows_y
+
+    def _sweeps(self, s: _Step, cx, cy, apx, apy, bx, by, sweeps: int) -> None:
+        """The red-black sweeps of `linear.rb_gauss_seidel` with diagonals apx, apy and sources bx, by,
+        u_x and u_y together, one colour at a time, with a halo refresh after every colour."""
+        xj0, xj1, yj0, yj1 = self._unknown_rows()
+        nx, off = self.grid.nx, self.layout.off
+        for _ in range(sweeps):
+            for colour in range(2):
+                rb_half_sweep(s.ux, *cx[:4], apx, bx, xj0, xj1, 1, nx, (colour + off) & 1)
+                rb_half_sweep(s.uy, *cy[:4], apy, by, yj0, yj1, 0, nx, (colour + off) & 1)
+                self.exchange(rows=(s.ux,), faces=(s.uy,))
+
+    def _correction_factors(self, s: _Step, apx, apy):
+        """d_x, d_y of the velocity correction (local) and the p' face coefficients rho eps_f A d of
+        the owned rows and faces."""
+        g, L = self.grid, self.layout
+        ax, ay = g.dy * g.depth, g.dx * g.depth
+        d_x, d_y = np.zeros((L.m, g.nx + 1)), np.zeros((L.m + 1, g.nx))
+        correction_factors(d_x, d_y, s.ex, s.ey, apx, apy, ax, ay)
+        rho = s.props.density
+        return d_x, d_y, rho * s.ex[L.rows] * ax * d_x[L.rows], rho * s.ey[L.faces] * ay * d_y[L.faces]
+
+    def _imbalance(self, s: _Step):
+        """The mass imbalance per local cell and max |eps_f u_y| over the owned faces."""
+        g = self.grid
+        fx, fy = mass_fluxes(s.ux, s.uy, s.ex, s.ey, s.props.density, g.dy * g.depth, g.dx * g.depth)
+        imbalance = mass_imbalance(fx, fy, s.eps, s.eps_old, s.props.density * s.inv_dt, g.cell_volume)
+        faces = self.layout.faces
+        return imbalance, np.max(np.abs(s.ey[faces] * s.uy[faces]))
+
+    def _mass_residual(self, s: _Step, imb: np.ndarray, heads: np.ndarray) -> float:
+        """The normalised mass residual of the whole-grid imbalance; heads[:, 0] every rank's max
+        |eps_f u_y|."""
+        g = self.grid
+        flux_scale = max(s.flux_ref, s.props.density * float(heads[:, 0].max()) * g.width * g.depth)
+        return row_order_sum(np.abs(imb)) / flux_scale
+
+    def _velocity_corrections(self, d_x, d_y, p_corr):
+        """u' = d (p'_P - p'_N) on the interior x faces and y faces of the local frame."""
+        L = self.layout
+        pc = p_corr[L.off:L.off + L.m]
+        return d_x[:, 1:-1] * (pc[:, :-1] - pc[:, 1:]), d_y[1:-1] * (pc[:-1] - pc[1:])
+
+    def _correct_pressure(self, s: _Step, p_corr, alpha: float) -> None:
+        """p += alpha p' and the reference p -= mean(p[ny - 1]), from the copy of the top row every
+        rank keeps (the same bits everywhere, no broadcast)."""
+        L = self.layout
+        s.p += alpha * p_corr[L.off:L.off + L.m]
+        s.p_top += alpha * p_corr[-1]
+        shift = row_order_sum(s.p_top) / self.grid.nx
+        s.p -= shift
+        s.p_top -= shift
+
+    def _allgather_rows(self, head, cells=(), faces=()):
+        """One allgather of a few floats `head` and the owned parts of per-row fields: `cells` with
+        the owned rows along axis 0, `faces` with the owned y faces. Returns every rank's head
+        (K, len(head)) and the whole-grid arrays, rows in order (cells first, then faces)."""
+        L = self.layout
+        parts = (*cells, *faces)
+        widths = [a.shape[1] for a in parts]
+        send = np.concatenate([np.asarray(head, dtype=float)] + [np.ravel(a) for a in parts])
+
+        def sizes(r):
+            return [(L.owned_rows(r) if k < len(cells) else L.owned_faces(r)) * w
+                    for k, w in enumerate(widths)]
+
+        blocks = _allgather_blocks(self.comm, send, [len(head) + sum(sizes(r)) for r in range(L.size)])
+        heads = np.array([blk[:len(head)] for blk in blocks])
+        split = [np.split(blk[len(head):], np.cumsum(sizes(r))[:-1]) for r, blk in enumerate(blocks)]
+        whole = [np.concatenate([split[r][k].reshape(-1, w) for r in range(L.size)])
+                 for k, w in enumerate(widths)]
+        return heads, whole
+
+
+@dataclass
+class _Step:
+    """What one gas step works on, set up by `GasSlab._begin`: the local fields with their halos
+    (ux, uy, p and the top row of p are updated in place) and the step's constants."""
+
+    props: GasProperties
+    inv_dt: float
+    eps: np.ndarray
+    eps_old: np.ndarray
+    ex: np.ndarray
+    ey: np.ndarray
+    ex_old: np.ndarray
+    ey_old: np.ndarray
+    kx: np.ndarray
+    ky: np.ndarray
+    kvx: np.ndarray
+    kvy: np.ndarray
+    ux: np.ndarray
+    uy: np.ndarray
+    p: np.ndarray
+    p_top: np.ndarray
+    outflow: float
+    out_area: np.ndarray
+    flux_ref: float
+
+
+def _momentum_residuals(res_x: np.ndarray, res_y: np.ndarray):
+    """The normalised u_x and u_y residuals from the gathered per-row residuals and scales, (ny, 2)
+    and (ny + 1, 2), summed in row order as `solver.simple_kernel` does."""
+    col = [np.ascontiguousarray(a[:, k]) for a in (res_x, res_y) for k in (0, 1)]
+    scale = max(row_order_sum(col[1]) + row_order_sum(col[3]), 1e-300)
+    return row_order_sum(col[0]) / scale, row_order_sum(col[2]) / scale
