@@ -163,25 +163,31 @@ class Liquid:
     bridge_volume: float  # Vhat = V / R^3
     contact_angle: float  # rad
     min_separation: float  # S_o, m
+    # factor on the lubrication while the particles overlap (liquid.contact_lubrication and
+    # numerics.stiffness_scale: `physics.bridges.contact_lubrication_factor`); 1: the floored laws
+    contact_lubrication: float = 1.0
 
     @classmethod
     def from_scene(cls, scene) -> Liquid | None:
         q = scene["liquid"]
         if q["surface_tension"] <= 0.0:
             return None
+        factor = bridges.contact_lubrication_factor(q["contact_lubrication"],
+                                                    scene["numerics"]["stiffness_scale"])
         return cls(q["surface_tension"], q["viscosity"], q["bridge_volume"], q["contact_angle"],
-                   q["min_separation"])
+                   q["min_separation"], factor)
 
     def rupture_distance(self, radius: float) -> float:
         """h_c (eq 2-17) of a bridge between two spheres of this radius."""
         return float(bridges.rupture_distance(radius, self.bridge_volume, self.contact_angle))
 
     def bridge_params(self) -> np.ndarray:
-        """The parameter vector of the wet pair kernel: gamma, mu_l, S_o, h_c / R, and the Mikami
-        coefficients A, B, C (computed once here rather than per pair and step)."""
+        """The parameter vector of the wet pair kernel: gamma, mu_l, S_o, h_c / R, the Mikami
+        coefficients A, B, C (computed once here rather than per pair and step), and the factor on
+        the lubrication while the particles overlap (`contact_lubrication`)."""
         a, b, c = bridges.mikami_coefficients(self.bridge_volume, self.contact_angle)
         return np.array([self.surface_tension, self.viscosity, self.min_separation,
-                         self.rupture_distance(1.0), a, b, c])
+                         self.rupture_distance(1.0), a, b, c, self.contact_lubrication])
 
     def lubrication_time_step(self, material: Material) -> float:
         """2 m* / (3 c_n(S_o)) for particles of `material`: the stability limit of the normal
@@ -192,6 +198,10 @@ class Liquid:
         while b = c_n dt / m* < 2 / (kappa - 1); close-packed spheres (the largest eigenvalue of
         M^-1 C is 8 c_n / m, kappa = 4) need b < 2/3, a third of the isolated pair's explicit limit
         2 m* / c_n(S_o) (`physics.bridges.lubrication_time_step_bound`).
+
+        The bound is the same whatever liquid.contact_lubrication says: with "off" (or "scaled")
+        the overlapping pairs lose (or weaken) their damper, but a pair at 0 <= h <= S_o keeps
+        c_n(S_o), the largest coefficient, so a bed can still hold bridges at the floor.
         """
         single = bridges.lubrication_time_step_bound(0.5 * material.mass, material.radius, self.viscosity,
                                                      self.min_separation)

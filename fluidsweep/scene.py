@@ -147,6 +147,20 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "bridge_volume": (NUMBER, 1e-3, _bridge_volume, "bridge volume over R^3 (Vhat)"),
         "contact_angle": (NUMBER, 0.0, _contact_angle, "contact angle theta, rad"),
         "min_separation": (NUMBER, 1e-6, _positive, "asperity size S_o flooring h in lubrication, m"),
+        "contact_lubrication": (
+            str,
+            "off",
+            _choice("floored", "off", "scaled"),
+            "the lubrication (eqs 2-18, 2-19) while the particles overlap (h < 0): "
+            '"off" (default), none in overlap, the floored value still acting at 0 <= h <= S_o; '
+            '"floored", at its S_o floor throughout the contact (the thesis\' laws; a softened '
+            "contact lasts E^-0.4 longer and dissipates that much more, PHYSICS.md 5 softening "
+            'warning); "scaled", the floored value times numerics.stiffness_scale^0.4, the '
+            "full-stiffness loss. At stiffness_scale 1e-3 a water bridge's critical sticking speed "
+            "is +17.5 to +17.9 % off with floored, +0.8 to +1.3 % with off, +0.7 to +1.4 % with scaled "
+            "(bench wet-collision --softening, studies/accuracy/softening.md); off is the default "
+            "because it is the first candidate to bring that error within 5 %",
+        ),
         "added_at": (str, "start", _choice("start", "gas"),
                      '"start": wet from t = 0; "gas": poured and settled dry, bridged at the gas '
                      "start at every pair within S_o of contact"),

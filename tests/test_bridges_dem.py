@@ -29,6 +29,11 @@ R = 5.0e-4
 MID = 0.005  # centre of the 10 mm box
 WATER = {"surface_tension": 0.07}
 GLYCEROL = {"surface_tension": 0.07, "viscosity": 1.0}
+# The thesis' lubrication at the S_o floor also while the spheres overlap (liquid.contact_lubrication
+# "floored"; the default "off" has none in overlap): for the cases whose claims (ring-down times,
+# lubrication shares, rupture counts) were measured with it; the laws (class Laws) follow either.
+FLOORED = {"contact_lubrication": "floored"}
+WATER_FLOORED = {**WATER, **FLOORED}
 TOUCHING = -2e-10 * R  # overlap 1e-13 m: touching (the scene refuses overlaps above 1e-9 of a diameter)
 FORCE_RTOL = 1e-9  # force against the laws: h is a difference of ~5 mm positions (1e-18 m round-off on
 # h >= 1e-7 m, 1e-11 relative); a factor or a term missing would be O(1)
@@ -86,7 +91,9 @@ class Laws:
     sqrt(R/2), E* = E / (2 (1 - nu^2)), m* = m / 2, c = c(e) (materials.damping_from_restitution).
     Bridge: capillary pull F_c(h) = pi R gamma (exp(A h+/R + B) + C), h+ = max(h, 0),
     A = -1.1 V^-0.53, B = (-0.34 ln V - 0.96) theta^2 - 0.019 ln V + 0.48, C = 0.0042 ln V + 0.078;
-    lubrication c_n(h) = 6 pi mu R^2 / (2 max(h, S_o)); rupture beyond h_c = R (0.62 theta + 0.99) V^0.34.
+    lubrication c_n(h) = 6 pi mu R^2 / (2 max(h, S_o)), times, under overlap (h < 0), the factor of
+    liquid.contact_lubrication: 1 "floored", 0 "off" (the default), stiffness_scale^0.4 "scaled";
+    rupture beyond h_c = R (0.62 theta + 0.99) V^0.34.
     Forces are along n on sphere 0 (positive: repulsive). The kernel applies the lubrication to the
     half-step velocity as c_n / (1 + c_n dt / (2 m*)) (semi-implicit for the pair: `damper` with
     the step's dt); dt = 0 is the law itself, which the ODE reference integrates.
@@ -108,6 +115,8 @@ class Laws:
         self.c = 0.0042 * ln_v + 0.078
         self.h_c = R * (0.62 * theta + 0.99) * v**0.34
         self.scale = math.pi * R * self.gamma
+        self.overlap = {"floored": 1.0, "off": 0.0,
+                        "scaled": n["stiffness_scale"] ** 0.4}[q["contact_lubrication"]]
 
     def capillary(self, h):
         return self.scale * (math.exp(self.a * max(h, 0.0) / R + self.b) + self.c)
@@ -124,7 +133,7 @@ class Laws:
         return -work + self.capillary(0.0) * min(h, 0.0)
 
     def lubrication(self, h):
-        return 6 * math.pi * self.mu * R**2 / (2 * max(h, self.s_o))
+        return 6 * math.pi * self.mu * R**2 / (2 * max(h, self.s_o)) * (self.overlap if h < 0 else 1.0)
 
     def damper(self, h, dt):
         c = self.lubrication(h)
@@ -249,7 +258,7 @@ def dem_collision(v0, phase, dt, t_end):
     """The DEM collision at relative speed v0, first contact `phase` of a step after the third
     step. Returns (laws, tau of each step, h and u of each step, bridges formed, ruptured)."""
     gap = (3.0 + phase) * v0 * dt
-    sim = pair(gap, -v0, WATER, numerics={"dt": dt})
+    sim = pair(gap, -v0, WATER_FLOORED, numerics={"dt": dt})
     n = round(t_end / dt)
     h, u = np.empty(n), np.empty(n)
     for k in range(n):
@@ -276,8 +285,13 @@ def test_collision_matches_an_ode_integration(v0, t_end, separates):
     (the dry restitution is within 1 %, tests/test_verification.py). So the final relative
     velocity must agree within du and h(t) within du (t - t_contact). Measured: at most 0.22 du and
     0.30 of the h bound. The worst velocity error over the phases must also fall at least twice
-    from dt to dt/4 (first order: four times; measured 4.8 and 4.3)."""
-    probe = pair(0.0, -v0, WATER)
+    from dt to dt/4 (first order: four times; measured 4.8 and 4.3).
+
+    With contact_lubrication "floored", for which the bound is derived: with "off" the damper also
+    jumps by c_n(S_o) u at every exit and re-entry, and the sticking pair, no longer damped in
+    contact, still rings at t_end, so its end velocity error (1.1e-3 m/s against du = 0.97e-3 at
+    the auto dt) is a phase error of the ringing, not covered by du."""
+    probe = pair(0.0, -v0, WATER_FLOORED)
     auto = probe.dt
     reference, t_rupture = reference_collision(Laws(probe), v0, t_end)
     assert (t_rupture is not None) == separates
@@ -351,8 +365,11 @@ def test_wet_resume_equals_the_uninterrupted_run(tmp_path, monkeypatch):
     uninterrupted run (pair list, springs and bridge flags included) with the same bridges_formed,
     bridges_ruptured and n_bridges_final, time series and snapshot bridge counts. The checkpoint it
     resumed from holds 51 bridges, and bridges form and break after it, so the flags and the counts
-    really travel through the checkpoint."""
-    scene = Scene.from_toml("test-bed", {"liquid.surface_tension": 0.003, "run.settle_time": 0.006,
+    really travel through the checkpoint. contact_lubrication "floored": with "off" no bridge
+    breaks after the checkpoint in this run (4 ruptures before it, 4 in all), so the counts would
+    not be tested."""
+    scene = Scene.from_toml("test-bed", {"liquid.surface_tension": 0.003, "liquid.contact_lubrication": "floored",
+                                         "run.settle_time": 0.006,
                                          "run.duration": 0.008, "run.output_interval": 0.002})
     full = run(scene, tmp_path / "full", quiet=True)
     dt = full.summary["dem_dt"]
@@ -461,7 +478,7 @@ def energy_ledger(sim, laws, nsteps):
 
 @pytest.mark.parametrize(
     "gap, u0, liquid, nsteps",
-    [(TOUCHING, 0.5, WATER, 200), (None, -0.5, WATER, 200), (None, -1.0, GLYCEROL, 4000)],
+    [(TOUCHING, 0.5, WATER, 200), (None, -0.5, WATER_FLOORED, 200), (None, -1.0, GLYCEROL, 4000)],
     ids=["pull-apart", "water-collision", "glycerol-collision-1m/s"],
 )
 def test_bridges_are_passive(gap, u0, liquid, nsteps):
@@ -476,7 +493,11 @@ def test_bridges_are_passive(gap, u0, liquid, nsteps):
     and 100 % of E_0, so the check resolves the lubrication loss to 1e-3 of itself or better.
 
     The glycerol collision is the hard case of the issue: 1 m/s into mu_l = 1 Pa s bridges
-    (dt = 0.2 of the lubrication bound); it stops within a few steps of contact and sticks."""
+    (dt = 0.2 of the lubrication bound); it stops within a few steps of contact and sticks.
+    The water collision runs with contact_lubrication "floored", whose 26 % D_lub the resolution
+    check was set for; with "off" D_lub is 6.6 % of E_0, below 10 (T_rupt + Q) (the 1 % Hertz
+    overlap's Q), so the check would not resolve it (tests/test_contact_lubrication.py balances
+    the "off" collision's energy)."""
     probe = pair(0.0, u0, liquid, restitution=1.0)
     if gap is None:  # first contact half a step after the third step
         gap = 3.5 * abs(u0) * probe.dt
@@ -509,8 +530,10 @@ def test_strong_bridges_press_a_cluster_to_the_hertz_overlap():
     against the capillary pull at contact), alpha = 1.86 % of a diameter; the transient overshoots
     below 5 %. At rest Verlet's fixed point is the exact static balance (lubrication and damping
     vanish), so the only error is the remaining ring-down: |v| < 1e-10 m/s over the slowest mode
-    (omega ~ 1e3 rad/s at least) is < 1e-13 m, 1e-8 of alpha; tolerance 1e-6 relative (measured 3e-13)."""
-    sim = hexagon({"surface_tension": 0.2}, {"stiffness_scale": 1e-5})
+    (omega ~ 1e3 rad/s at least) is < 1e-13 m, 1e-8 of alpha; tolerance 1e-6 relative (measured 3e-13).
+    contact_lubrication "floored": the ring-down within 1500 steps needs the lubrication in contact;
+    with "off" only the Tsuji damping (e = 0.9) acts and |v| is still 8e-4 m/s at 1500 steps."""
+    sim = hexagon({"surface_tension": 0.2, **FLOORED}, {"stiffness_scale": 1e-5})
     laws = Laws(sim)
     assert sim.bridges_formed == 12
     sim.advance(1500)

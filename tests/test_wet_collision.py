@@ -49,8 +49,16 @@ def test_critical_speed_matches_energy_balance(rows, gamma):
 @pytest.mark.parametrize("gamma", GAMMAS)
 def test_wet_contact_restitution(rows, gamma):
     r = rows[gamma, WATER]
-    # Lubrication at the floor acts through the contact: e_wet below the dry 0.9 (here by ~1 %).
-    assert r["e_wet_ode"] < 0.9 - 0.005
+    # The default liquid.contact_lubrication "off": no lubrication while the spheres overlap, so
+    # e_wet is the dry 0.9 up to the capillary pull's effect on the Tsuji damping (measured
+    # -3e-4 and -7e-4); with "floored" lubrication at the floor acts through the contact: e_wet
+    # below the dry 0.9 (here by ~1 %).
+    assert r["contact_lubrication"] == "off"
+    assert r["e_wet_ode"] == pytest.approx(0.9, abs=1e-3) and r["e_wet_ode"] < 0.9
+    floored = wc.pair_scene(r["v_crit_sim_lo"], gamma, WATER, contact_lubrication="floored")
+    e_floored = wc.contact_restitution(r["v_crit_sim_lo"], Material.from_scene(floored),
+                                       Liquid.from_scene(floored))
+    assert e_floored < 0.9 - 0.005
     # The kernel's contact phase (about 70 steps per contact) against the ODE of its laws: the
     # dry velocity-Verlet restitution error at dt_safety 0.2 is at most 0.11 % (bench accuracy,
     # a 1 m/s wall bounce), lubrication adds its lag, first order in c_n(S_o) dt / m* = 4e-4,
@@ -107,10 +115,13 @@ def test_viscous_collision_converges_with_time_step():
     # measured +3.2 % at dt_safety 0.2 and +0.9 % at 0.05. First order predicts a
     # factor 4 between them; 2.5 leaves room for the higher-order remainder and the bisections'
     # 0.1 % (rtol 2e-3). The limit is the laws' value.
-    gamma, mu = GAMMAS[1], 0.1
-    laws = wc.critical_speed_estimate(wc.pair_scene(1.0, gamma, mu))["laws"]
-    err = {d: wc.simulated_critical_speed(gamma, mu, laws, 2e-3, dt_safety=d)["speed"] / laws - 1
-           for d in (0.2, 0.05)}
+    # contact_lubrication "floored", whose damper in contact this is about: with "off" there is
+    # no damper in contact, the errors are smaller and not first order in it (measured +0.44 % at
+    # dt_safety 0.2, +0.26 % at 0.05: the jumps at formation and exit dominate).
+    gamma, mu, mode = GAMMAS[1], 0.1, "floored"
+    laws = wc.critical_speed_estimate(wc.pair_scene(1.0, gamma, mu, contact_lubrication=mode))["laws"]
+    err = {d: wc.simulated_critical_speed(gamma, mu, laws, 2e-3, dt_safety=d, contact_lubrication=mode)
+           ["speed"] / laws - 1 for d in (0.2, 0.05)}
     assert 0.0 < err[0.05] < err[0.2] / 2.5
     assert err[0.05] < 0.015
 

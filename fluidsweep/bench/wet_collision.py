@@ -4,7 +4,8 @@ wet-collision` (issue 3).
 Two equal glass spheres (the thesis-bed material, d = 1 mm, e = 0.9) approach head-on at relative
 speed v, gravity off, exactly planar. They feel nothing until they touch (a bridge forms only on
 contact), then the contact phase (Hertz + Tsuji damping, the capillary pull at contact F_c(0) and
-the floored lubrication c_n(S_o)) ends at h = 0 with the rebound speed v_1 = e_wet v. From there
+the lubrication c_n(S_o) times the factor of liquid.contact_lubrication: 1 "floored", 0 "off",
+the default) ends at h = 0 with the rebound speed v_1 = e_wet v. From there
 the bridge pulls, F_c(h) (eqs 2-15, 2-16), and damps, c_n(h) = 3 pi mu R^2 / max(h, S_o)
 (eq 2-18), until it ruptures at h_c (eq 2-17): the pair separates. If instead the pair turns
 round first it is stuck for good: the bridge is conservative (F_c) plus passive (c_n, contact
@@ -28,8 +29,8 @@ value, from scipy integrations of the contact and the separation (`laws` in the 
 the estimate's approximation (estimate / laws) from the engine's time integration (sim / laws).
 
 e_wet is the restitution of the wet contact, from an independent ODE integration of its laws
-(`contact_restitution`): the dry e of the Tsuji damping is speed independent, but lubrication at
-the floor c_n(S_o) acts throughout the contact and removes a share of order
+(`contact_restitution`): the dry e of the Tsuji damping is speed independent, but with
+liquid.contact_lubrication "floored" lubrication at the floor c_n(S_o) acts throughout the contact and removes a share of order
 c_n(S_o) alpha_max / (m* v), which grows at low speed (alpha_max ~ v^0.8) and with mu.
 """
 
@@ -49,6 +50,7 @@ from fluidsweep.bench.tables import markdown, write_csv
 from fluidsweep.engine import Simulation
 from fluidsweep.materials import Liquid, Material
 from fluidsweep.physics.bridges import (
+    CONTACT_LUBRICATION,
     capillary_force,
     lubrication_normal_coefficient,
     mikami_coefficients,
@@ -67,9 +69,10 @@ GRID = 4000  # separation grid of the estimate's quadratures (log-spaced above S
 
 
 def pair_scene(speed: float, surface_tension: float, viscosity: float, stiffness_scale: float = 1.0,
-               dt_safety: float = 0.2) -> Scene:
+               dt_safety: float = 0.2, contact_lubrication: str | None = None) -> Scene:
     """Two equal spheres at relative approach speed `speed` (+-speed/2 each) along x, gravity off,
-    planar (thickness 2R, z = R), a surface gap GAP apart in the middle of a box 20 R wide."""
+    planar (thickness 2R, z = R), a surface gap GAP apart in the middle of a box 20 R wide;
+    liquid.contact_lubrication as given (None: the scene default)."""
     material = thesis_material()
     r = material["radius"]
     w = 20.0 * r
@@ -82,7 +85,9 @@ def pair_scene(speed: float, surface_tension: float, viscosity: float, stiffness
                 positions=[[0.5 * (w - GAP) - r, 2.0 * r, r], [0.5 * (w + GAP) + r, 2.0 * r, r]],
                 velocities=[[0.5 * speed, 0.0, 0.0], [-0.5 * speed, 0.0, 0.0]],
             ),
-            "liquid": {"surface_tension": surface_tension, "viscosity": viscosity},
+            "liquid": dict({"surface_tension": surface_tension, "viscosity": viscosity},
+                           **({} if contact_lubrication is None
+                              else {"contact_lubrication": contact_lubrication})),
             "numerics": {"stiffness_scale": stiffness_scale, "dt_safety": dt_safety},
             "run": {"duration": 0.0},
             "output": {"snapshots": False},
@@ -141,12 +146,14 @@ def collide(scene: Scene, follow: float = 0.0, chunk: int = 100) -> dict:
 
 
 def simulated_critical_speed(surface_tension: float, viscosity: float, guess: float, rtol: float = 2e-3,
-                             stiffness_scale: float = 1.0, dt_safety: float = 0.2) -> dict:
+                             stiffness_scale: float = 1.0, dt_safety: float = 0.2,
+                             contact_lubrication: str | None = None) -> dict:
     """Bisection (in log v) for the approach speed between stuck and separated collisions, from
     guess / 1.25 and guess * 1.25 (widened until they bracket), to hi / lo - 1 < rtol. Returns the
     geometric mean, the bracket, the runs and e_contact of the highest stuck run."""
     def run(v):
-        return collide(pair_scene(v, surface_tension, viscosity, stiffness_scale, dt_safety))
+        return collide(pair_scene(v, surface_tension, viscosity, stiffness_scale, dt_safety,
+                                  contact_lubrication))
 
     lo, hi = guess / 1.25, guess * 1.25
     stuck, runs = run(lo), 1
@@ -190,7 +197,8 @@ def viscous_path_coefficient(h, radius: float, viscosity: float, min_separation:
 def contact_restitution(speed: float, material: Material, liquid: Liquid) -> float:
     """Restitution of the wet contact of two equal spheres at approach speed v: the laws of the pair
     kernel during overlap (Hertz k alpha^(3/2) with Tsuji damping, clipped at zero; capillary
-    F_c(0); lubrication c_n(S_o)) integrated with scipy from alpha = 0 to the exit at alpha = 0.
+    F_c(0); lubrication c_n(S_o) times the liquid's overlap factor, liquid.contact_lubrication)
+    integrated with scipy from alpha = 0 to the exit at alpha = 0.
 
     Scaled by the elastic peak overlap L = (5 m* v^2 / (4 k))^(2/5) and L / v:
     a'' = -max(5/4 a^(3/2) + c sqrt(5/4) a^(1/4) a', 0) + F_c(0) L / (m* v^2) - c_n(S_o) L / (m* v) a'.
@@ -201,7 +209,7 @@ def contact_restitution(speed: float, material: Material, liquid: Liquid) -> flo
     f0 = capillary_force(0.0, r, liquid.surface_tension, liquid.bridge_volume, liquid.contact_angle)
     f0 *= length / (m_star * speed**2)
     lam = lubrication_normal_coefficient(0.0, r, liquid.viscosity, liquid.min_separation)
-    lam *= length / (m_star * speed)
+    lam *= liquid.contact_lubrication * length / (m_star * speed)
     damp = material.damping_c * math.sqrt(1.25)
 
     def rhs(_t, y):
@@ -315,11 +323,13 @@ def critical_speed_estimate(scene: Scene) -> dict:
 
 
 def compare(surface_tension: float, viscosity: float, rtol: float, stiffness_scale: float = 1.0,
-            dt_safety: float = 0.2) -> dict:
+            dt_safety: float = 0.2, contact_lubrication: str | None = None) -> dict:
     """One row: the estimate, the simulated critical speed (bisection started at the estimate)
     and their ratio."""
-    est = critical_speed_estimate(pair_scene(1.0, surface_tension, viscosity, stiffness_scale))
-    sim = simulated_critical_speed(surface_tension, viscosity, est["speed"], rtol, stiffness_scale, dt_safety)
+    scene = pair_scene(1.0, surface_tension, viscosity, stiffness_scale, dt_safety, contact_lubrication)
+    est = critical_speed_estimate(scene)
+    sim = simulated_critical_speed(surface_tension, viscosity, est["speed"], rtol, stiffness_scale, dt_safety,
+                                   contact_lubrication)
     return {
         "surface_tension": surface_tension,
         "viscosity": viscosity,
@@ -342,41 +352,57 @@ def compare(surface_tension: float, viscosity: float, rtol: float, stiffness_sca
         "dt_s": sim["dt_s"],
         "stiffness_scale": stiffness_scale,
         "dt_safety": dt_safety,
+        "contact_lubrication": scene["liquid"]["contact_lubrication"],
     }
 
 
 STIFFNESS_SCALES = (1.0, 0.1, 0.01, 1e-3)  # issue 13 item 4: the studies soften E 1000-fold
 
 
-def softening(surface_tensions, scales, viscosity: float, rtol: float, dt_safety: float = 0.2) -> list[dict]:
+def softening(surface_tensions, scales, viscosity: float, rtol: float, dt_safety: float = 0.2,
+              modes=(None,)) -> list[dict]:
     """The wet contact's accuracy under softening (PHYSICS.md 5, softening warning): for each
-    surface tension and stiffness scale, the simulated critical speed and wet restitution (from
-    `compare`), their relative errors against the first scale (full stiffness), the time step and
-    the wall time of the bisection. The ODE's e_wet at the same stiffness is beside the simulated
-    one, so that softening's bias (the laws) is told from the time integration's."""
+    surface tension, liquid.contact_lubrication mode (None: the scene default) and stiffness scale,
+    the simulated critical speed and wet restitution (from `compare`), their relative errors against
+    the first scale (full stiffness) of the same mode, the time step and the wall time of the
+    bisection. The ODE's e_wet at the same stiffness is beside the simulated one, so that
+    softening's bias (the laws) is told from the time integration's. Where "floored" (the thesis'
+    laws) is among the modes, `v_crit_error_floored` and `e_wet_error_floored` are the errors
+    against its full-stiffness row: how far a mode's answer is from that of today's laws unsoftened."""
     rows = []
     for gamma in surface_tensions:
-        ref = None
-        for scale in scales:
-            t0 = time.perf_counter()
-            row = compare(gamma, viscosity, rtol, scale, dt_safety)
-            row["wall_s"] = time.perf_counter() - t0
-            ref = ref or row
-            row["v_crit_error"] = row["v_crit_sim"] / ref["v_crit_sim"] - 1.0
-            row["e_wet_error"] = row["e_contact_sim"] / ref["e_contact_sim"] - 1.0
-            row["cost_per_simulated_s"] = ref["dt_s"] / row["dt_s"]
-            rows.append(row)
+        floored = None
+        for mode in modes:
+            ref = None
+            for scale in scales:
+                t0 = time.perf_counter()
+                row = compare(gamma, viscosity, rtol, scale, dt_safety, mode)
+                row["wall_s"] = time.perf_counter() - t0
+                ref = ref or row
+                if row["contact_lubrication"] == "floored" and floored is None:
+                    floored = row
+                row["v_crit_error"] = row["v_crit_sim"] / ref["v_crit_sim"] - 1.0
+                row["e_wet_error"] = row["e_contact_sim"] / ref["e_contact_sim"] - 1.0
+                row["cost_per_simulated_s"] = ref["dt_s"] / row["dt_s"]
+                rows.append(row)
+        for row in rows:
+            if floored is not None and row["surface_tension"] == gamma:
+                row["v_crit_error_floored"] = row["v_crit_sim"] / floored["v_crit_sim"] - 1.0
+                row["e_wet_error_floored"] = row["e_contact_sim"] / floored["e_contact_sim"] - 1.0
     return rows
 
 
 SOFTENING_COLUMNS = {
     "surface_tension": "gamma (N/m)",
+    "contact_lubrication": "contact lubrication",
     "stiffness_scale": "E scale",
     "v_crit_sim": "v_crit sim (m/s)",
     "v_crit_error": "v_crit error",
+    "v_crit_error_floored": "v_crit error vs floored E x 1",
     "e_contact_sim": "e_wet (sim)",
     "e_wet_ode": "e_wet (ODE)",
     "e_wet_error": "e_wet error",
+    "e_wet_error_floored": "e_wet error vs floored E x 1",
     "dt_s": "dt (s)",
     "cost_per_simulated_s": "cost / simulated s",
     "wall_s": "bisection wall (s)",
@@ -418,6 +444,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         f"(default {VISCOSITIES[0]:g}), errors against the first scale")
     parser.add_argument("--stiffness-scales", type=float, nargs="+", default=list(STIFFNESS_SCALES),
                         help="with --softening (default: %(default)s)")
+    parser.add_argument("--contact-lubrication", nargs="+", choices=CONTACT_LUBRICATION,
+                        help="liquid.contact_lubrication, the lubrication while the spheres overlap "
+                        f"(default: the scene default; with --softening all of {', '.join(CONTACT_LUBRICATION)})")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -426,23 +455,30 @@ def main(args: argparse.Namespace) -> int:
     rtol = args.rtol or (1e-2 if args.quick else 1e-3)
     if args.softening:
         mu = args.viscosities[0] if args.viscosities else VISCOSITIES[0]
-        rows = softening(args.surface_tensions, args.stiffness_scales, mu, rtol, args.dt_safety)
+        modes = args.contact_lubrication or CONTACT_LUBRICATION
+        rows = softening(args.surface_tensions, args.stiffness_scales, mu, rtol, args.dt_safety, modes)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         write_csv(out / "softening.csv", rows)
         text = "\n".join([
             "# Wet head-on collisions under softening", "",
             f"mu = {mu:g} Pa s, dt_safety {args.dt_safety:g}, bisection to hi / lo - 1 < {rtol:g}; errors "
-            f"against E scale {args.stiffness_scales[0]:g}; cost: its dt over this dt.", "",
+            f"against E scale {args.stiffness_scales[0]:g} of the same contact lubrication and, "
+            f"'vs floored', of \"floored\" (the thesis' laws); cost: its dt over this dt. Contact "
+            "lubrication (liquid.contact_lubrication): the lubrication while the spheres overlap; "
+            "floored: at h = S_o; off: none; scaled: floored x stiffness_scale^0.4.", "",
             markdown(rows, SOFTENING_COLUMNS), "",
             f"Total wall time: {time.perf_counter() - wall0:.0f} s.", ""])
         (out / "softening.md").write_text(text)
         print(text)
         return 0
+    if args.contact_lubrication and len(args.contact_lubrication) > 1:
+        raise SystemExit("bench wet-collision: one --contact-lubrication without --softening")
+    mode = args.contact_lubrication[0] if args.contact_lubrication else None
     rows = []
     for mu in viscosities:
         for gamma in args.surface_tensions:
-            rows.append(compare(gamma, mu, rtol, args.stiffness_scale, args.dt_safety))
+            rows.append(compare(gamma, mu, rtol, args.stiffness_scale, args.dt_safety, mode))
             print(f"gamma {gamma:g} N/m, mu {mu:g} Pa s: v_crit {rows[-1]['v_crit_sim']:.4g} m/s "
                   f"(estimate {rows[-1]['v_crit_estimate']:.4g})", flush=True)
     text = report(rows, rtol, args.stiffness_scale, args.dt_safety, time.perf_counter() - wall0)

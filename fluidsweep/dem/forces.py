@@ -182,16 +182,21 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own
     h <= h_c = R (0.62 theta + 0.99) Vhat^0.34 (eq 2-17, R the harmonic mean radius); after
     rupture the pair is dry until it touches again. While it lasts it adds, along n, the capillary
     pull F_c(h) (eqs 2-15, 2-16) and the normal lubrication -c_n(h) v_n (eq 2-18), and the
-    tangential lubrication -c_t(h) v_t (eq 2-19) with its torque, h floored at S_o in both. The
-    normal damper acts on the pair's velocity at the end of the step (c_n / (1 + c_n dt / 2 m*)):
+    tangential lubrication -c_t(h) v_t (eq 2-19) with its torque, h floored at S_o in both. While
+    the particles overlap (h < 0) both lubrication coefficients are multiplied by bp[7] (scene key
+    liquid.contact_lubrication: 1 "floored", 0 "off", stiffness_scale^0.4 "scaled"); at
+    0 <= h <= S_o they keep the floored value. Where that factor is not 1 the damper jumps at
+    h = 0 (by c_n(S_o) v_n), sampled once per step like the bridge's own switch-on at formation
+    (F_c(0)): a first-order error at each crossing (tests/test_wet_softening.py). The normal damper acts on the pair's velocity at the end of the step (c_n / (1 + c_n dt / 2 m*)):
     Crank-Nicolson for the pair, so the lubrication loss is second order in dt.
-    bp is `Liquid.bridge_params()`: gamma, mu_l, S_o, h_c / R, A, B, C.
+    bp is `Liquid.bridge_params()`: gamma, mu_l, S_o, h_c / R, A, B, C, contact factor.
 
     The Verlet list must reach R_a + R_b + h_c + skin so that a bridge cannot leave it unseen.
     Counting (contacts, bridges, worst overlap) is as in `pair_forces`, over owned first particles.
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured).
     """
     gamma, mu_l, s_o, hc_factor, fa, fb, fc = bp[0], bp[1], bp[2], bp[3], bp[4], bp[5], bp[6]
+    in_contact = bp[7]
     worst = 0.0
     who = -1
     contacts = 0
@@ -242,7 +247,8 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own
                 who = a
             contacts += counted
         vn = vcx * nx + vcy * ny + vcz * nz
-        c_t = lubrication_tangential_coefficient(h, r_bridge, mu_l, s_o)
+        lub = in_contact if h < 0.0 else 1.0
+        c_t = lub * lubrication_tangential_coefficient(h, r_bridge, mu_l, s_o)
         lx = -c_t * (vcx - vn * nx)
         ly = -c_t * (vcy - vn * ny)
         lz = -c_t * (vcz - vn * nz)
@@ -250,7 +256,7 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own
         # the damper at the end-of-step velocity of the closing half kick (implicit for the
         # pair): c / (1 + c dt / (2 m*)), so that the per-step decay is (1 - b/2) / (1 + b/2),
         # b = c dt / m*, second order and stable for any b, instead of the explicit 1 - b
-        c_n = lubrication_normal_coefficient(h, r_bridge, mu_l, s_o)
+        c_n = lub * lubrication_normal_coefficient(h, r_bridge, mu_l, s_o)
         m_pair = mass[a] * mass[b] / (mass[a] + mass[b])
         f_n -= c_n / (1.0 + 0.5 * c_n * dt / m_pair) * vn
         _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx + f_n * nx + lx, fy + f_n * ny + ly,

@@ -23,6 +23,11 @@ DEFAULT_CONTACT_ANGLE = 0.0
 DEFAULT_VISCOSITY = 1e-3
 # Asperity size S_o in m: the floor on the separation in the lubrication laws.
 DEFAULT_MIN_SEPARATION = 1e-6
+# The lubrication of overlapping particles (scene key liquid.contact_lubrication, default "off"):
+# "floored", the laws at h_eff = S_o throughout the contact (the thesis' reading); "off", none while
+# h < 0 (the floored value still acts at 0 <= h <= S_o); "scaled", the floored value times
+# stiffness_scale^0.4, so that a softened contact dissipates what the full-stiffness one does.
+CONTACT_LUBRICATION = ("floored", "off", "scaled")
 
 
 @njit(cache=True)
@@ -122,6 +127,26 @@ def lubrication_tangential(h, radius, viscosity, v_t, min_separation):
     particle 2; the returned value opposes it.
     """
     return -lubrication_tangential_coefficient(h, radius, viscosity, min_separation) * v_t
+
+
+def contact_lubrication_factor(mode, stiffness_scale):
+    """The factor on both lubrication coefficients while the particles overlap (h < 0), for the
+    scene key liquid.contact_lubrication: 1 for "floored", 0 for "off", stiffness_scale^0.4 for
+    "scaled".
+
+    Why s^0.4: the floored damper c_n(S_o) dissipates W = c_n(S_o) int v_n^2 dt over a contact;
+    in Hertz's scaling (overlap by the elastic peak L = (5 m* v^2 / (4 k_n))^(2/5), time by L / v)
+    W = c_n(S_o) v L int a'^2 dtau, and the integral depends on E only through this small damper
+    itself, so to first order in c_n(S_o) L / (m* v) W scales as L, that is as E^-0.4. Softening E
+    by s multiplies L by s^-0.4; the factor s^0.4 restores the full-stiffness loss.
+    """
+    if mode == "floored":
+        return 1.0
+    if mode == "off":
+        return 0.0
+    if mode == "scaled":
+        return float(stiffness_scale) ** 0.4
+    raise ValueError(f"contact lubrication {mode!r}: must be one of {', '.join(CONTACT_LUBRICATION)}")
 
 
 @njit(cache=True)
