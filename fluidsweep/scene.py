@@ -172,9 +172,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "gas_substeps": ((str, int), "auto", _substeps,
                          'DEM steps per gas step, or "auto" (a gas Courant number and the drag relaxation '
                          "time decide: coupling.gas_phase.choose_substeps)"),
-        "gas_algorithm": (str, "simple", _choice("simple", "piso"),
-                          '"simple": outer iterations to gas_tolerance; "piso": one momentum '
-                          "predictor and gas_piso_correctors pressure corrections per gas step"),
+        "gas_algorithm": (str, "piso", _choice("simple", "piso"),
+                          '"piso": one momentum predictor and gas_piso_correctors pressure '
+                          'corrections per gas step; "simple": outer iterations to gas_tolerance '
+                          "(bench gas: PISO 2 within the repeat's noise at 0.24 of SIMPLE 1e-6's cost)"),
         "gas_piso_correctors": (int, 2, _positive, "PISO pressure corrections per gas step"),
         "gas_tolerance": (NUMBER, 1e-6, _positive, "SIMPLE stops when its normalised residuals are below"),
         "gas_max_iterations": (int, 200, _positive, "SIMPLE iterations per gas step at most"),

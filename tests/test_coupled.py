@@ -233,11 +233,11 @@ def bubbling_bed():
     """240 glass spheres (12 x 20 square lattice at the start) in a 12 x 120 mm box (4 x 40 cells),
     air at U = 1.8 m/s (3 u_mf of a bed at eps 0.40, 2.1 of the starting lattice): a bubbling and
     slugging bed that never reaches the top. E softened 1e4-fold (dt = 4.95 us, impacts overlap by
-    5 %), a gas step per 50 DEM steps. After 0.4 s of start-up (the lattice first rises as one plug,
-    to the top of the box at 0.19 s, and collapses by 0.38 s), every gas step over 0.5 s is a sample
-    (2201 samples): the bed pressure drop less the gas head,
+    5 %), a gas step per 50 DEM steps (PISO, the default). After 0.4 s of start-up (the lattice
+    first rises as one plug, to the top of the box at 0.19 s, and collapses by 0.38 s), every gas
+    step over 1.5 s is a sample (6601 samples): the bed pressure drop less the gas head,
     and the vertical gas force on the particles (drag and pressure-gradient force, from the engine's
-    kernel and fields); with the bed's vertical momentum at both ends of the window. About 2 minutes."""
+    kernel and fields); with the bed's vertical momentum at both ends of the window. About 15 s."""
     nx, ny, u_in, subs = 4, 40, 1.8, 50
     scene = gas_scene(nx * CELL, ny * CELL, lattice(12, 20), (nx, ny), gas={"inlet_velocity": u_in},
                       numerics={"stiffness_scale": 1e-4, "gas_substeps": subs})
@@ -248,7 +248,7 @@ def bubbling_bed():
     sim.advance(round(0.4 / (sim.dt * subs)) * subs)
     p0, t0 = (s.mass * s.v[:, 1]).sum() / area, s.time
     dp, force, top = [], [], 0.0
-    while s.time < t0 + 0.5:
+    while s.time < t0 + 1.5:
         sim.advance(subs)
         dp.append(sim.gas.pressure_drop() - head)
         force.append(gas_forces(sim)[:, 1].sum() / area)
@@ -262,10 +262,11 @@ def bubbling_bed():
 def test_bubbling_bed_is_carried_by_the_gas(bubbling_bed):
     """Time-averaged Newton's law of the bed: <gas force> = W + dP/dt - <wall force>, dP/dt the change
     of the bed's momentum over the window over its length, a window's sampling error of the mean
-    (measured -7.1 % of W over these 0.5 s, while the pressure drop swings with a standard deviation
-    of 27 % of W: an average within 3 % of W alone would need several seconds). With the momentum
-    term the gas force must be W to 3 %: the distributor and the walls carry less than that of a bed
-    that is fluidised (measured 2.0 %: the narrow column's slugs lean on the walls)."""
+    (the pressure drop swings with a standard deviation of about 27 % of W: an average within 3 % of
+    W alone would need several seconds). With the momentum term the gas force must be W to 3 %: the
+    distributor and the walls carry less than that of a bed that is fluidised (measured 1.8 % over
+    1.5 s: the narrow column's slugs lean on the walls; over the first 0.5 s alone 2.6 % with PISO
+    and 1.3 % with SIMPLE, a realisation's scatter, which is why the window is 1.5 s)."""
     _, force, momentum_rate = bubbling_bed
     assert force.mean() == pytest.approx(1.0 + momentum_rate, abs=0.03)
 
@@ -277,8 +278,9 @@ def test_bubbling_bed_time_averaged_pressure_drop_is_its_buoyant_weight(bubbling
     test_bubbling_bed_is_carried_by_the_gas) is accounted for: within 3 %. Model A's mixture balance
     makes the pressure drop the gas force on the particles; the gas's own momentum flux,
     rho_g U^2 (1/eps_in - 1) = 1.5 % of W, and its wall shear (0.1 %) are what the balance leaves
-    out. Measured: 2.7 % below, 0.8 % below the gas force. Without the pressure-gradient force the
-    drop is W/eps instead
+    out. Measured (PISO, 1.5 s): 2.5 % below, 0.7 % below the gas force (SIMPLE over 1 s: 2.0 %
+    and 0.4 %; over only the first 0.5 s PISO's realisation reads 3.7 %). Without the
+    pressure-gradient force the drop is W/eps instead
     (test_without_the_pressure_gradient_force_the_weight_check_fails_by_one_over_eps)."""
     dp, force, momentum_rate = bubbling_bed
     assert dp.mean() == pytest.approx(1.0 + momentum_rate, abs=0.03)

@@ -70,6 +70,9 @@ class GasProperties:
 
 @dataclass(frozen=True)
 class SimpleControls:
+    """How a gas step is solved. The dataclass default is SIMPLE (the solver's own tests); a scene's
+    default is PISO (`numerics.gas_algorithm`)."""
+
     alpha_u: float = 0.7  # momentum under-relaxation
     alpha_p: float = 0.3  # pressure under-relaxation
     tol: float = 1e-6  # normalised residuals (mass, u_x, u_y) to stop at
@@ -464,7 +467,8 @@ def piso_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, 
 
 def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_old=None,
          K_x=None, K_y=None, Kvs_x=None, Kvs_y=None, controls: SimpleControls | None = None) -> StepReport:
-    """Advance the gas by dt (backward Euler; dt = inf solves the steady problem) with SIMPLE.
+    """Advance the gas by dt (backward Euler) by SIMPLE or PISO (`controls.algorithm`); dt = inf
+    (SIMPLE only) solves the steady problem.
 
     eps (ny, nx) is the void fraction at the new time level, eps_old (default: state.eps) at the old
     one. K_x (ny, nx+1) and K_y (ny+1, nx) are the drag coefficients per unit volume on the faces
@@ -488,6 +492,8 @@ def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_
         raise ValueError("drag coefficients K must be >= 0")
     if not dt > 0:
         raise ValueError(f"gas time step must be positive, got {dt}")
+    if math.isinf(dt) and controls.algorithm == "piso":
+        raise ValueError("PISO is a time-stepping scheme: a steady solve (dt = inf) needs SIMPLE")
 
     inv_dt = 0.0 if math.isinf(dt) else 1.0 / dt
     ux, uy, p = state.ux.copy(), state.uy.copy(), state.p.copy()
