@@ -171,6 +171,8 @@ class Simulation:
         self.gp = self.gas.params if self.gas else np.zeros(0)
         if gas_state is not None:  # resumed after the gas had started
             self.gas.restore(gas_state)
+            if state.n and not state.gas_drag.any():  # a checkpoint from before the drag state
+                state.gas_drag = self.gas.drag_state(state.x, state.v, state.radius)
         self.inv_mass = 1.0 / self.state.mass
         self.inv_inertia = 1.0 / self.state.inertia
 
@@ -186,7 +188,7 @@ class Simulation:
         worst, _, self.contacts, formed, _ = integrate.compute_forces(
             s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, s.wall_hist.reshape(-1, 3), s.pairs,
             s.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp,
-            GasPhase.off_fields(), np.zeros(0), self.dt, s.n)
+            GasPhase.NO_DRAG, np.zeros(0), self.dt, s.n)
         self.bridges_formed += formed
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -230,11 +232,11 @@ class Simulation:
 
     def _gas_start(self) -> None:
         s = self.state
-        self.gas.start(s.x, s.v, s.radius)
+        s.gas_drag = self.gas.start(s.x, s.v, s.radius)
 
     def _gas_step(self) -> None:
         s = self.state
-        self.gas.step(s.x, s.v, s.radius)
+        s.gas_drag = self.gas.step(s.x, s.v, s.radius, s.gas_drag[:, 0])
 
     def sync(self) -> None:
         """Make `state` and the counters whole on the root rank (here they always are)."""
@@ -254,13 +256,14 @@ class Simulation:
             s.step += nsteps
             s.time = s.step * self.dt
             return
-        fields = self.gas.fields if self.gas is not None and self.gas.active else GasPhase.off_fields()
-        gp = self.gp if self.gas is not None and self.gas.active else np.zeros(0)
+        active = self.gas is not None and self.gas.active
+        drag = s.gas_drag if active else GasPhase.NO_DRAG
+        gp = self.gp if active else np.zeros(0)
         (pairs, hist, wall_list, done, rebuilds, worst, contacts, formed, ruptured, status,
          bad) = integrate.advance(
             s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, self.inv_mass, self.inv_inertia, s.ids,
             self.n_ids, s.wall_hist.reshape(-1, 3), s.pairs, s.hist, self.wall_list, s.x_build,
-            self.walls, self.lo, self.hi, self.gravity, self.cp, self.bp, fields, gp, self.dt,
+            self.walls, self.lo, self.hi, self.gravity, self.cp, self.bp, drag, gp, self.dt,
             self.skin, self.reach, self.search_code, nsteps, OVERLAP_LIMIT)
         s.pairs, s.hist, self.wall_list = pairs, hist, wall_list
         s.step += done

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fluidsweep.coupling.exchange import (
-    drag_coefficients,
+    drag_state,
     gas_coefficients,
     particle_fields,
     particle_gas_forces,
@@ -79,7 +79,7 @@ def test_drag_reaction_on_the_gas_is_exactly_minus_the_drag_on_the_particles():
     ux_in, gpx, uy_in, gpy = particle_fields(p, ux, uy, DX, DY)
     f = np.zeros_like(x)
     particle_gas_forces(x, v, r, eps, ux_in, 0 * gpx, uy_in, 0 * gpy, DX, DY, RHO, MU, 0, f)
-    k = drag_coefficients(x, v, r, eps, ux_in, gpx, uy_in, gpy, DX, DY, RHO, MU, 0)
+    k = drag_state(x, v, r, eps, ux_in, gpx, uy_in, gpy, DX, DY, RHO, MU, 0)[:, 0]
     kx, kvx, ky, kvy = gas_coefficients(x, v, k, NX, NY, DX, DY, T)
     vol = DX * DY * T
     gas = np.array([-(kx * ux - kvx).sum() * vol, -(ky * uy - kvy).sum() * vol])

@@ -86,9 +86,10 @@ class GasClock:
 
         def timed(*args):
             t0 = time.perf_counter()
-            inner(*args)
+            result = inner(*args)
             self.seconds += time.perf_counter() - t0
             self.steps += 1
+            return result
 
         sim.gas.step = timed
 

@@ -8,9 +8,10 @@ gradient of the face next to it, and their reaction there goes to the boundary (
 boundary entries out), so that the first interior face takes the drag of its own control volume
 only.
 
-Per DEM step (`particle_gas_forces`): each particle gets F = K (u - v) - V_p grad p, K from the drag
-law at its interpolated eps and slip (eq 2-20) and grad p the pressure gradient at its position
-(the force that goes with the eps grad p form of eq 2-28, "model A"). Per gas step
+After each gas step (`drag_state`) each particle gets K from the drag law at its interpolated eps and
+slip (eq 2-20), and the gas velocity u and pressure gradient grad p at its position; every DEM step
+until the next gas step (`frozen_gas_forces`) it feels F = K (u - v) - V_p grad p at its current
+velocity v (grad p: the force that goes with the eps grad p form of eq 2-28, "model A"). Per gas step
 (`gas_coefficients`): the semi-implicit reaction on the gas, -K_f (u_f - vbar_f) on face f with
 K_f = sum_i w_if K_i / (dx dy T) and K_f vbar_f = sum_i w_if K_i v_i / (dx dy T), whose total over
 all faces is exactly minus the total drag on the particles at the same velocities.
@@ -85,36 +86,48 @@ def sample(xp, yp, eps, ux_in, gpx, uy_in, gpy, dx, dy):
 
 
 @njit(cache=True)
-def particle_gas_forces(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law, f):
-    """Add drag K (u - v) and the pressure-gradient force -V_p grad p to f (eq 2-20, PHYSICS.md 6).
-
-    eps (ny, nx); ux_in, gpx (ny, nx + 1); uy_in, gpy (ny + 1, nx): see `particle_fields`. The gas
-    has no velocity along z, so the drag there is -K v_z.
-    """
-    for p in range(x.shape[0]):
+def drag_state(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law):
+    """Per particle (K, u_x, dp/dx, u_y, dp/dy): the drag coefficient K of eq 2-20 at its
+    interpolated eps and slip now, and the gas velocity and pressure gradient at its position, from
+    the fields of the last gas step (see `particle_fields`). The gas has no velocity along z, so the
+    slip there is -v_z. Taken right after each gas step, it is what `frozen_gas_forces` applies until
+    the next one; its K is also what the gas's reaction is deposited with (Newton's third law)."""
+    n = x.shape[0]
+    out = np.empty((n, 5))
+    for p in range(n):
         e, u, dpx, w, dpy = sample(x[p, 0], x[p, 1], eps, ux_in, gpx, uy_in, gpy, dx, dy)
         sx = u - v[p, 0]
         sy = w - v[p, 1]
-        sz = -v[p, 2]
-        r = radius[p]
-        k = particle_drag_coefficient(e, math.sqrt(sx * sx + sy * sy + sz * sz), r, rho_g, mu_g, law)
-        vol = 4.0 / 3.0 * math.pi * r**3
-        f[p, 0] += k * sx - vol * dpx
-        f[p, 1] += k * sy - vol * dpy
-        f[p, 2] += k * sz
+        slip = math.sqrt(sx * sx + sy * sy + v[p, 2] * v[p, 2])
+        out[p, 0] = particle_drag_coefficient(e, slip, radius[p], rho_g, mu_g, law)
+        out[p, 1] = u
+        out[p, 2] = dpx
+        out[p, 3] = w
+        out[p, 4] = dpy
+    return out
 
 
 @njit(cache=True)
-def drag_coefficients(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law):
-    """K_i of every particle, as `particle_gas_forces` computes it, for the gas's reaction."""
-    k = np.empty(x.shape[0])
-    for p in range(x.shape[0]):
-        e, u, _, w, _ = sample(x[p, 0], x[p, 1], eps, ux_in, gpx, uy_in, gpy, dx, dy)
-        sx = u - v[p, 0]
-        sy = w - v[p, 1]
-        slip = math.sqrt(sx * sx + sy * sy + v[p, 2] * v[p, 2])
-        k[p] = particle_drag_coefficient(e, slip, radius[p], rho_g, mu_g, law)
-    return k
+def frozen_gas_forces(v, radius, drag, f):
+    """Add the drag K (u - v) at the particle's current velocity and the pressure-gradient force
+    -V_p grad p to f (eq 2-20, PHYSICS.md 6), with K, u and grad p of `drag_state` (the last gas
+    step): between gas steps the gas is frozen, and so is where and how strongly it grips a
+    particle, which moves a few hundredths of a cell in a gas step at the auto coupling interval."""
+    if drag.shape[0] != v.shape[0]:
+        raise ValueError("the drag state does not match the particles")
+    for p in range(v.shape[0]):
+        k = drag[p, 0]
+        vol = 4.0 / 3.0 * math.pi * radius[p] ** 3
+        f[p, 0] += k * (drag[p, 1] - v[p, 0]) - vol * drag[p, 2]
+        f[p, 1] += k * (drag[p, 3] - v[p, 1]) - vol * drag[p, 4]
+        f[p, 2] -= k * v[p, 2]
+
+
+def particle_gas_forces(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g, law, f):
+    """Add the gas forces on particles at (x, v) from the fields to f: `frozen_gas_forces` of the
+    `drag_state` taken here and now."""
+    frozen_gas_forces(v, radius, drag_state(x, v, radius, eps, ux_in, gpx, uy_in, gpy, dx, dy, rho_g, mu_g,
+                                            law), f)
 
 
 @njit(cache=True)

@@ -1,10 +1,13 @@
 """The gas as a stage of one simulation: its grid and state, the fields particles sample, the step.
 
-Between gas steps the particles feel the gas through fixed fields (eps, u and grad p on their node
-sets, `exchange.particle_fields`) with their current velocity every DEM step (PHYSICS.md 7). A gas
-step, every `numerics.gas_substeps` DEM steps, maps the particles to eps and to the semi-implicit
-drag coefficients at their positions and velocities of that moment, advances the gas by
-gas_substeps x dt_DEM, and refreshes the fields. A scene without [gas] builds none of this.
+A gas step, every `numerics.gas_substeps` DEM steps, maps the particles to eps and to the
+semi-implicit drag coefficients at their positions and velocities of that moment (with the K each
+particle felt since the last gas step, so the exchange is Newton's third law), advances the gas by
+gas_substeps x dt_DEM, refreshes the fields and takes each particle's drag state: K at its
+interpolated eps and slip, and the gas velocity and pressure gradient at its position
+(`exchange.drag_state`). Until the next gas step every DEM step applies K (u - v) - V_p grad p at
+the particle's current velocity v (PHYSICS.md 7; `exchange.frozen_gas_forces`). A scene without
+[gas] builds none of this.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import math
 
 import numpy as np
 
-from fluidsweep.coupling.exchange import drag_coefficients, gas_coefficients, particle_fields, void_fraction
+from fluidsweep.coupling.exchange import drag_state, gas_coefficients, particle_fields, void_fraction
 from fluidsweep.gas import GasProperties, GasState, Grid, SimpleControls, pressure_drop, step
 from fluidsweep.physics.drag import DRAG_LAWS, particle_drag_coefficient
 
@@ -74,7 +77,7 @@ class GasPhase:
         self.floor_hits = 0  # cells clipped at the floor, summed over gas steps
         self.not_converged = 0  # gas steps whose SIMPLE stopped at its iteration cap
         self.last_report = None
-        self.fields = self.off_fields()
+        self.fields = None  # eps, u_x, dp/dx, u_y, dp/dy on their node sets, once the gas is on
         cell = min(self.grid.dx, self.grid.dy)
         diameter = 2.0 * scene["particles"]["radius"]
         self.warnings = []
@@ -84,40 +87,43 @@ class GasPhase:
                 f"{MIN_CELL_DIAMETERS:g}: the void fraction swings with single particles; "
                 "use fewer gas.cells for a smoother coupling")
 
-    @staticmethod
-    def off_fields():
-        """Placeholder fields for steps without gas (the kernels skip them)."""
-        z = np.zeros((1, 1))
-        return (z, z, z, z, z)
+    NO_DRAG = np.zeros((0, 5))  # the drag state of steps without gas (the kernels skip it)
 
     @property
     def active(self) -> bool:
         return self.state is not None
 
-    def start(self, x, v, radius) -> None:
-        """Switch the gas on: plug flow through the bed as it is, then one gas step."""
+    def start(self, x, v, radius) -> np.ndarray:
+        """Switch the gas on: plug flow through the bed as it is, then one gas step; returns the
+        particles' drag state (`exchange.drag_state`) for the DEM steps that follow."""
         eps, _ = void_fraction(x, radius, self.grid.nx, self.grid.ny, self.grid.dx, self.grid.dy,
                                self.grid.depth, self.floor)
         self.state = GasState.new(self.grid, eps, self.props.inlet_velocity)
         self._refresh()
-        self.step(x, v, radius)
+        return self.step(x, v, radius, self.drag_state(x, v, radius)[:, 0])
 
     def restore(self, state: GasState) -> None:
         """Continue from a checkpointed gas state."""
         self.state = state
         self._refresh()
 
-    def step(self, x, v, radius) -> None:
-        """One gas step of gas_substeps DEM steps with the particles as they are now."""
+    def step(self, x, v, radius, k) -> np.ndarray:
+        """One gas step of gas_substeps DEM steps with the particles as they are now and the drag
+        coefficients k they felt since the last one (the gas takes their reaction); returns the
+        particles' new drag state."""
         g, s = self.grid, self.state
         eps, hits = void_fraction(x, radius, g.nx, g.ny, g.dx, g.dy, g.depth, self.floor)
         self.floor_hits += hits
-        k = drag_coefficients(x, v, radius, *self.fields, g.dx, g.dy, self.props.density,
-                              self.props.viscosity, self.law)
-        kx, kvx, ky, kvy = gas_coefficients(x, v, k, g.nx, g.ny, g.dx, g.dy, g.depth)
+        kx, kvx, ky, kvy = gas_coefficients(x, v, np.ascontiguousarray(k), g.nx, g.ny, g.dx, g.dy, g.depth)
         self.last_report = step(g, s, self.dt, self.props, eps, s.eps, kx, ky, kvx, kvy, self.controls)
         self.not_converged += not self.last_report.converged
         self._refresh()
+        return self.drag_state(x, v, radius)
+
+    def drag_state(self, x, v, radius) -> np.ndarray:
+        """(K, u_x, dp/dx, u_y, dp/dy) of each particle from the current fields."""
+        return drag_state(x, v, radius, *self.fields, self.grid.dx, self.grid.dy, self.props.density,
+                          self.props.viscosity, self.law)
 
     def _refresh(self) -> None:
         s = self.state

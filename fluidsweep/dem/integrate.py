@@ -8,7 +8,7 @@ kick. Forces use the half-step velocities (as LAMMPS/LIGGGHTS nve/sphere do).
 import numpy as np
 from numba import njit
 
-from fluidsweep.coupling.exchange import particle_gas_forces
+from fluidsweep.coupling.exchange import frozen_gas_forces
 from fluidsweep.dem.forces import pair_forces, pair_forces_wet, wall_candidates, wall_forces
 from fluidsweep.dem.neighbors import build_pairs, carry_history
 
@@ -58,8 +58,9 @@ def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_li
                    gas, gp, dt, n_own):
     """Gravity plus contact forces, bridge forces when bp (the bridge parameters) is not empty, and
     the gas's drag and pressure-gradient forces when gp (dx, dy, rho_g, mu_g, drag law) is not empty,
-    from the fields `gas` (`GasPhase.fields`). Particles from n_own on are ghosts (copies of
-    another rank's): they take part in pairs, but no wall or gas force is computed for them.
+    from `gas`, the owned particles' drag state of the last gas step (`exchange.drag_state`).
+    Particles from n_own on are ghosts (copies of another rank's): they take part in pairs, but no
+    wall or gas force is computed for them.
 
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured)."""
     for i in range(x.shape[0]):
@@ -74,8 +75,7 @@ def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_li
         worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt, n_own)
     worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt)
     if gp.shape[0]:
-        particle_gas_forces(x[:n_own], v[:n_own], radius[:n_own], gas[0], gas[1], gas[2], gas[3], gas[4],
-                            gp[0], gp[1], gp[2], gp[3], int(gp[4]), f[:n_own])
+        frozen_gas_forces(v[:n_own], radius[:n_own], gas[:n_own], f[:n_own])
     if worst_w > worst_p:
         worst_p, who_p = worst_w, who_w
     return worst_p, who_p, n_p + n_w, formed, ruptured

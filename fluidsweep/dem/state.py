@@ -26,8 +26,15 @@ class DemState:
     x_build: np.ndarray  # (n, 3) positions at the last list build
     f: np.ndarray  # (n, 3) force at the current positions
     tq: np.ndarray  # (n, 3) torque
+    # (n, 5) the gas's grip on each particle since the last gas step: K, u_x, dp/dx, u_y, dp/dy
+    # (coupling.exchange.drag_state); zeros before the gas starts
+    gas_drag: np.ndarray | None = None
     step: int = 0
     time: float = 0.0
+
+    def __post_init__(self):
+        if self.gas_drag is None:
+            self.gas_drag = np.zeros((len(self.ids), 5))
 
     @classmethod
     def new(cls, x, v, radius, density) -> DemState:

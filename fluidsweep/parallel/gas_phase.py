@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fluidsweep.coupling.exchange import drag_coefficients, gas_coefficients, void_fraction
+from fluidsweep.coupling.exchange import gas_coefficients, void_fraction
 from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.gas.grid import GasState
 from fluidsweep.parallel.gas_slabs import GasSlab, SlabLayout
@@ -55,17 +55,19 @@ class SlabGasPhase(GasPhase):
         super().restore(state)
         self.slab = GasSlab.from_state(self.grid, state, self.comm, self.bounds)
 
-    def start_slabs(self, ids, x, v, radius) -> None:
-        """The gas switched on (GasPhase.start) from every rank's own particles."""
+    def start_slabs(self, ids, x, v, radius) -> np.ndarray:
+        """The gas switched on (GasPhase.start) from every rank's own particles; returns their drag
+        state."""
         self.state = GasState.new(self.grid, self._gather_rows(self._deposit(ids, x, v, radius)[0]),
                                   self.props.inlet_velocity)
         self.slab = GasSlab.from_state(self.grid, self.state, self.comm, self.bounds)
         self._refresh()
-        self.step_slabs(ids, x, v, radius)
+        return self.step_slabs(ids, x, v, radius, self.drag_state(x, v, radius)[:, 0])
 
-    def step_slabs(self, ids, x, v, radius) -> None:
-        """GasPhase.step with the particles spread over the ranks."""
-        eps, hits, kx, kvx, ky, kvy = self._deposit(ids, x, v, radius, with_drag=True)
+    def step_slabs(self, ids, x, v, radius, k) -> np.ndarray:
+        """GasPhase.step with the particles spread over the ranks (k: the drag coefficients of this
+        rank's own particles); returns their new drag state."""
+        eps, hits, kx, kvx, ky, kvy = self._deposit(ids, x, v, radius, k)
         self.floor_hits += int(self.comm.sum_(np.array([hits]))[0])
         self.last_report = self.slab.step(self.dt, self.props, eps, K_x=kx, K_y=ky, Kvs_x=kvx, Kvs_y=kvy,
                                           controls=self.controls)
@@ -75,13 +77,15 @@ class SlabGasPhase(GasPhase):
         uy = self._gather_rows(s.uy[L.faces], faces=True)
         self.state = GasState(p, ux, uy, eps_new, eps_old, s.time, s.steps, s.iterations, s.last_iterations)
         self._refresh()
+        return self.drag_state(x, v, radius)
 
-    def _deposit(self, ids, x, v, radius, with_drag=False):
+    def _deposit(self, ids, x, v, radius, k=None):
         """Steps 1 and 2 of the module docstring: this rank's owned rows of eps (clipped at the
-        floor), its clipped-cell count and, with_drag, the drag fields of `GasSlab.step`."""
+        floor), its clipped-cell count and, given the particles' drag coefficients k, the drag
+        fields of `GasSlab.step`."""
         g, comm = self.grid, self.comm
-        k = (drag_coefficients(x, v, radius, *self.fields, g.dx, g.dy, self.props.density,
-                               self.props.viscosity, self.law) if with_drag else np.zeros(len(ids)))
+        with_drag = k is not None
+        k = np.ascontiguousarray(k) if with_drag else np.zeros(len(ids))
         row = np.clip(np.floor(x[:, 1] / g.dy).astype(np.int64), 0, g.ny - 1)
         outgoing = []
         for r in range(comm.size):

@@ -35,7 +35,8 @@ from fluidsweep.parallel.slabs import bins, decompose, place_faces, slab_work, w
 from fluidsweep.scene import SCHEMA
 
 # Per-particle arrays that travel with a particle when it migrates; ghosts carry GHOST_FIELDS.
-OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq")
+OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq",
+                "gas_drag")
 GHOST_FIELDS = ("ids", "x", "v", "w", "radius", "mass")
 DEFAULTS = {key: spec[1] for key, spec in SCHEMA["parallel"].items()}  # [parallel] is optional
 
@@ -180,7 +181,7 @@ class ParallelSimulation(Simulation):
         worst, _, contacts, formed, _ = integrate.compute_forces(
             a["x"], a["v"], a["w"], self.f, self.tq, a["radius"], a["mass"], self.wall_hist, self.pairs,
             self.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp,
-            GasPhase.off_fields(), np.zeros(0), self.dt, no)
+            GasPhase.NO_DRAG, np.zeros(0), self.dt, no)
         self._local_counts[:] = contacts, formed, 0
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -203,7 +204,6 @@ class ParallelSimulation(Simulation):
     def _dem_steps(self, nsteps: int) -> None:
         s, comm = self.state, self.comm
         active = self.gas is not None and self.gas.active
-        fields = self.gas.fields if active else GasPhase.off_fields()
         gp = self.gp if active else np.zeros(0)
         half = 0.5 * self.dt
         trigger = (0.5 * self.skin) ** 2
@@ -226,7 +226,7 @@ class ParallelSimulation(Simulation):
             worst, who, contacts, formed, ruptured = integrate.compute_forces(
                 a["x"], a["v"], a["w"], self.f, self.tq, a["radius"], a["mass"], self.wall_hist,
                 self.pairs, self.hist, self.wall_list, self.lo, self.hi, self.gravity, self.cp, self.bp,
-                fields, gp, self.dt, self.n_own)
+                self.loc["gas_drag"] if active else GasPhase.NO_DRAG, gp, self.dt, self.n_own)
             integrate.kick(v, w, f, tq, self.inv_mass, self.inv_inertia, half)
             self._local_counts[0] = contacts
             self._local_counts[1] += formed
@@ -261,10 +261,10 @@ class ParallelSimulation(Simulation):
         return a["ids"][:no], a["x"][:no], a["v"][:no], a["radius"][:no]
 
     def _gas_start(self) -> None:
-        self.gas.start_slabs(*self._owned())
+        self.loc["gas_drag"] = self.gas.start_slabs(*self._owned())
 
     def _gas_step(self) -> None:
-        self.gas.step_slabs(*self._owned())
+        self.loc["gas_drag"] = self.gas.step_slabs(*self._owned(), self.loc["gas_drag"][:, 0])
 
     def decomposition(self) -> dict:
         return {"slab_axis": "xy"[self.slabs.axis], "slab_bounds_m": self.slabs.bounds.tolist(),
