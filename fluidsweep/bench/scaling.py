@@ -237,7 +237,8 @@ def main(args) -> int:
     d2 = statistics.median(t - g for t, g in zip(times[2], gas[2], strict=True))
     strong = [{"ranks": k, "ms_per_step": 1e3 * t, "spread_ms": 1e3 * (max(times[k]) - min(times[k])),
                "gas_ms_per_step": 1e3 * statistics.median(gas[k]),
-               "p'_solve_ms_per_step": 1e3 * statistics.median(solve[k]), "speedup": t1 / t,
+               "p'_solve_ms_per_step": 1e3 * statistics.median(solve[k]) if k > 1 else math.nan,
+               "speedup": t1 / t,
                "efficiency": t1 / (k * t), "particle_part_ms": 1e3 * d,
                "particle_part_efficiency": d1 / (k * d)}
               for k, t, d in ((1, t1, d1), (2, t2, d2))]
@@ -259,7 +260,9 @@ def main(args) -> int:
     from fluidsweep.scene import Scene
 
     scene = Scene.from_toml(bed / "scene.toml")
-    s1 = statistics.median(solve[1])
+    # One rank solves p' inside the compiled gas step, out of the timer's reach; on two ranks every
+    # rank solves the whole gathered system, so its time there is the serial solve's.
+    s1 = statistics.median(solve[2])
     model = {kind: last[f"{kind} B/step (max)"] for kind in KINDS} | {
         "n": n, "ranks_measured": last["ranks"], "particle_s": d1, "gas_slab_s": t1 - d1 - s1,
         "solve_s": s1, "substeps": scene["numerics"]["gas_substeps"],
