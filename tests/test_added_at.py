@@ -2,8 +2,9 @@
 every pair within S_o (liquid.min_separation) of contact at the gas start, the end of settling.
 
 test-bed (60 soft spheres of 1 mm) with water at 0.02 N/m, 40 ms of pour (the bed comes to rest:
-its kinetic energy falls 200-fold from its peak), 4 ms after, outputs every 2 ms. The time step is the dry one (water's lubrication bound is far above it), so the
-"gas" pour is the dry pour bit for bit: pairs out of contact never enter a force sum.
+its kinetic energy falls 200-fold from its peak), 4 ms after, outputs every 2 ms. The time step
+is the dry one (water's lubrication bound is far above it), so the "gas" pour is the dry pour
+bit for bit: pairs out of contact never enter a force sum.
 """
 
 import json

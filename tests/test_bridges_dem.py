@@ -368,7 +368,8 @@ def test_wet_resume_equals_the_uninterrupted_run(tmp_path, monkeypatch):
     really travel through the checkpoint. contact_lubrication "floored": with "off" no bridge
     breaks after the checkpoint in this run (4 ruptures before it, 4 in all), so the counts would
     not be tested."""
-    scene = Scene.from_toml("test-bed", {"liquid.surface_tension": 0.003, "liquid.contact_lubrication": "floored",
+    scene = Scene.from_toml("test-bed", {"liquid.surface_tension": 0.003,
+                                         "liquid.contact_lubrication": "floored",
                                          "run.settle_time": 0.006,
                                          "run.duration": 0.008, "run.output_interval": 0.002})
     full = run(scene, tmp_path / "full", quiet=True)

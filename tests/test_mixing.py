@@ -292,7 +292,8 @@ def test_run_records_the_intensity_and_the_fit(tmp_path):
     assert summary["segregation_intensity_random"] == pytest.approx(
         math.sqrt((main["segregation_intensity_random"] ** 2).mean()), rel=1e-12)
     p = col.mean()
-    assert summary["segregation_intensity_random_analytic"] == pytest.approx(math.sqrt(p * (1 - p) / K), rel=1e-12)
+    analytic = math.sqrt(p * (1 - p) / K)
+    assert summary["segregation_intensity_random_analytic"] == pytest.approx(analytic, rel=1e-12)
     on_disk = json.loads((result.path / "summary.json").read_text())
     for key in ("mixing_rate_per_s", "mixing_rate_stderr", "segregation_intensity_first",
                 "segregation_intensity_last", "segregation_intensity_fit_initial",

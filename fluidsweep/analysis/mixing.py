@@ -180,7 +180,8 @@ def fit_mixing_rate(t, intensity, i_r: float = RANDOM_INTENSITY) -> dict:
         if cost < best[0]:
             best = (cost, amp, k0)
     if best[1] <= 0.0:
-        return out | {"mixing_rate_per_s": 0.0, "status": "no_mixing", "reason": f"the series does not fall towards I_r = {i_r:.3g}"}
+        return out | {"mixing_rate_per_s": 0.0, "status": "no_mixing",
+                      "reason": f"the series does not fall towards I_r = {i_r:.3g}"}
 
     def residual(p):
         return p[0] * np.exp(-p[1] * t) - z

@@ -30,8 +30,9 @@ the estimate's approximation (estimate / laws) from the engine's time integratio
 
 e_wet is the restitution of the wet contact, from an independent ODE integration of its laws
 (`contact_restitution`): the dry e of the Tsuji damping is speed independent, but with
-liquid.contact_lubrication "floored" lubrication at the floor c_n(S_o) acts throughout the contact and removes a share of order
-c_n(S_o) alpha_max / (m* v), which grows at low speed (alpha_max ~ v^0.8) and with mu.
+liquid.contact_lubrication "floored" lubrication at the floor c_n(S_o) acts throughout the
+contact and removes a share of order c_n(S_o) alpha_max / (m* v), which grows at low speed
+(alpha_max ~ v^0.8) and with mu.
 """
 
 from __future__ import annotations
@@ -446,7 +447,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --softening (default: %(default)s)")
     parser.add_argument("--contact-lubrication", nargs="+", choices=CONTACT_LUBRICATION,
                         help="liquid.contact_lubrication, the lubrication while the spheres overlap "
-                        f"(default: the scene default; with --softening all of {', '.join(CONTACT_LUBRICATION)})")
+                        "(default: the scene default; with --softening all of "
+                        f"{', '.join(CONTACT_LUBRICATION)})")
 
 
 def main(args: argparse.Namespace) -> int:

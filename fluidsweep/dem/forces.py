@@ -187,8 +187,9 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own
     liquid.contact_lubrication: 1 "floored", 0 "off", stiffness_scale^0.4 "scaled"); at
     0 <= h <= S_o they keep the floored value. Where that factor is not 1 the damper jumps at
     h = 0 (by c_n(S_o) v_n), sampled once per step like the bridge's own switch-on at formation
-    (F_c(0)): a first-order error at each crossing (tests/test_wet_softening.py). The normal damper acts on the pair's velocity at the end of the step (c_n / (1 + c_n dt / 2 m*)):
-    Crank-Nicolson for the pair, so the lubrication loss is second order in dt.
+    (F_c(0)): a first-order error at each crossing (tests/test_wet_softening.py). The normal damper
+    acts on the pair's velocity at the end of the step (c_n / (1 + c_n dt / 2 m*)): Crank-Nicolson
+    for the pair, so the lubrication loss is second order in dt.
     bp is `Liquid.bridge_params()`: gamma, mu_l, S_o, h_c / R, A, B, C, contact factor.
 
     The Verlet list must reach R_a + R_b + h_c + skin so that a bridge cannot leave it unseen.
