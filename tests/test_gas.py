@@ -90,22 +90,30 @@ def test_poiseuille_pressure_gradient_matches_twelve_mu_u_over_w_squared(channel
     assert extra / (12 * MU * U * 3 * W / W**2) == pytest.approx(1.0, abs=0.01)
 
 
+def ergun_column(u_in, dt, steps, controls):
+    """(gradient over Ergun's plus the gas head, the last step's report) of a column of 1 mm spheres
+    at eps = 0.45 with no particles, K = beta of eq 2-21 at the interstitial slip U/eps, after
+    `steps` gas steps of dt from plug flow."""
+    d, e, g = 1e-3, 0.45, 9.81
+    grid = Grid(10, 34, 0.03, 0.1, DEPTH)
+    beta = 150 * (1 - e) ** 2 / e * MU / d**2 + 1.75 * (1 - e) * RHO * (u_in / e) / d
+    state = GasState.new(grid, e, u_in)
+    for _ in range(steps):
+        report = step(grid, state, dt, GasProperties(RHO, MU, u_in, g), np.full((34, 10), e),
+                      K_x=np.full((34, 11), beta), K_y=np.full((35, 10), beta), controls=controls)
+    ergun = 150 * MU * (1 - e) ** 2 / (e**3 * d**2) * u_in + 1.75 * RHO * (1 - e) / (e**3 * d) * u_in**2
+    return pressure_drop(grid, state) / grid.height / (ergun + RHO * g), report
+
+
 @pytest.mark.parametrize("u_in", [0.1, 0.3, 0.6])
 def test_fixed_bed_pressure_gradient_is_ergun(u_in):
     # A column of 1 mm spheres at eps = 0.45 (a bed below u_mf), no particles: K = beta of eq 2-21
     # at the interstitial slip U/eps. Model A in steady uniform flow gives
     # dp/dy = -K U / eps^2 - rho g = -(Ergun) - rho g. The side walls slow only the wall cells (shear
     # 2 mu eps / (K dx^2) = 0.4 % of the drag there), far inside 1 %.
-    d, e, g = 1e-3, 0.45, 9.81
-    grid = Grid(10, 34, 0.03, 0.1, DEPTH)
-    beta = 150 * (1 - e) ** 2 / e * MU / d**2 + 1.75 * (1 - e) * RHO * (u_in / e) / d
-    state = GasState.new(grid, e, u_in)
-    report = step(grid, state, np.inf, GasProperties(RHO, MU, u_in, g), np.full((34, 10), e),
-                  K_x=np.full((34, 11), beta), K_y=np.full((35, 10), beta), controls=STEADY)
+    ratio, report = ergun_column(u_in, np.inf, 1, STEADY)
     assert report.converged, report.message
-    ergun = 150 * MU * (1 - e) ** 2 / (e**3 * d**2) * u_in + 1.75 * RHO * (1 - e) / (e**3 * d) * u_in**2
-    gradient = pressure_drop(grid, state) / grid.height
-    assert gradient / (ergun + RHO * g) == pytest.approx(1.0, rel=0.01)
+    assert ratio == pytest.approx(1.0, rel=0.01)
 
 
 def test_drag_acts_on_the_slip_from_the_solids_velocity():
@@ -278,17 +286,9 @@ def test_piso_fixed_bed_pressure_gradient_is_ergun(u_in):
     """As the SIMPLE test above, marched in steps of 1 ms: the drag relaxes the gas in rho eps / K
     (below 0.1 ms), so after 50 steps the column is steady to round-off and its gradient is Ergun's
     plus the gas head, to 1 %."""
-    d, e, g = 1e-3, 0.45, 9.81
-    grid = Grid(10, 34, 0.03, 0.1, DEPTH)
-    beta = 150 * (1 - e) ** 2 / e * MU / d**2 + 1.75 * (1 - e) * RHO * (u_in / e) / d
-    state = GasState.new(grid, e, u_in)
-    for _ in range(50):
-        report = step(grid, state, 1e-3, GasProperties(RHO, MU, u_in, g), np.full((34, 10), e),
-                      K_x=np.full((34, 11), beta), K_y=np.full((35, 10), beta), controls=PISO)
+    ratio, report = ergun_column(u_in, 1e-3, 50, PISO)
     assert report.converged, report.message
-    ergun = 150 * MU * (1 - e) ** 2 / (e**3 * d**2) * u_in + 1.75 * RHO * (1 - e) / (e**3 * d) * u_in**2
-    gradient = pressure_drop(grid, state) / grid.height
-    assert gradient / (ergun + RHO * g) == pytest.approx(1.0, rel=0.01)
+    assert ratio == pytest.approx(1.0, rel=0.01)
 
 
 def test_piso_approaches_backward_euler_as_the_step_shrinks():

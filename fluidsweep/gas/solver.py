@@ -283,6 +283,18 @@ def correction_factors(d_x, d_y, ex, ey, apx, apy, ax, ay):
 
 
 @njit(cache=True, error_model="numpy")
+def step_setup(ux, uy, eps, eps_old, rho, inv_dt, inlet, ay, vol, section):
+    """What both algorithms start a gas step from: eps on the x and y faces at the new and old time
+    levels, and `boundary_values` (walls and inlet set in ux, uy; outlet flow, outlet face areas,
+    flux scale)."""
+    ex, ey = x_face_average(eps), y_face_average(eps)
+    ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
+    outflow, out_area, flux_ref = boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol,
+                                                  section)
+    return ex, ey, ex_old, ey_old, outflow, out_area, flux_ref
+
+
+@njit(cache=True, error_model="numpy")
 def simple_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
                   inlet, dx, dy, depth, width, alpha_u, alpha_p, tol, max_iter, sweeps, history):
     """The SIMPLE iterations of one gas step (module docstring), compiled whole: ux, uy, p are the
@@ -294,10 +306,8 @@ def simple_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho
     """
     ny, nx = eps.shape
     ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
-    ex, ey = x_face_average(eps), y_face_average(eps)
-    ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
-    outflow, out_area, flux_ref = boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol,
-                                                  width * depth)
+    ex, ey, ex_old, ey_old, outflow, out_area, flux_ref = step_setup(ux, uy, eps, eps_old, rho, inv_dt,
+                                                                     inlet, ay, vol, width * depth)
     rows_x = np.zeros((2, ny))
     rows_y = np.zeros((2, ny + 1))
     factor = np.zeros((0, nx + 1))
@@ -398,10 +408,8 @@ def piso_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, 
     """
     ny, nx = eps.shape
     ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
-    ex, ey = x_face_average(eps), y_face_average(eps)
-    ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
-    outflow, out_area, flux_ref = boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol,
-                                                  width * depth)
+    ex, ey, ex_old, ey_old, outflow, out_area, flux_ref = step_setup(ux, uy, eps, eps_old, rho, inv_dt,
+                                                                     inlet, ay, vol, width * depth)
 
     fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
     ae_x, aw_x, an_x, as_x, ap_x, b0x = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu,
