@@ -20,9 +20,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-
-class SceneError(ValueError):
-    """A scene that cannot be run; the message names the key and the fix."""
+from fluidsweep.errors import SceneError
 
 
 def _positive(v):

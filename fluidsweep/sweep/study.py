@@ -19,11 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fluidsweep.scene import Scene, SceneError, builtin_scenes
-
-
-class StudyError(SceneError):
-    """A study file that cannot be run; the message names the key and the fix."""
+from fluidsweep.errors import SceneError, StudyError
+from fluidsweep.scene import Scene, builtin_scenes
 
 
 def _int_at_least(low):
