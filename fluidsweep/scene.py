@@ -8,7 +8,6 @@ engine assembles only what they need.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import json
 import math
@@ -21,22 +20,22 @@ from types import MappingProxyType
 from typing import Any
 
 from fluidsweep.errors import SceneError
-
-
-def _positive(v):
-    return None if v > 0 else "must be > 0"
-
-
-def _non_negative(v):
-    return None if v >= 0 else "must be >= 0"
+from fluidsweep.schema import (
+    NUMBER,
+    REQUIRED,
+    check_table,
+    check_top_level,
+    check_value,
+    choice,
+    non_negative,
+    open_unit,
+    positive,
+    unknown,
+)
 
 
 def _fraction(v):
     return None if 0 < v <= 1 else "must lie in (0, 1]: a fraction of the stability bound"
-
-
-def _floor(v):
-    return None if 0 < v < 1 else "must lie in (0, 1)"
 
 
 def _cells(v):
@@ -74,13 +73,6 @@ def _substeps(v):
     return None if v >= 1 else 'must be at least 1, or "auto"'
 
 
-def _choice(*options):
-    def check(v):
-        return None if v in options else f"must be one of {', '.join(map(repr, options))}"
-
-    return check
-
-
 def _vectors(v):
     if not isinstance(v, list) or not all(
         isinstance(r, list)
@@ -100,28 +92,26 @@ def _contact_angle(v):
     return None if 0 <= v < 0.5 * math.pi else "must lie in [0, pi/2) radians (wetting liquid)"
 
 
-# table -> key -> (type, default, check, doc). A default of REQUIRED must be given by the scene.
-REQUIRED = object()
-NUMBER = (int, float)
+# table -> key -> (type, default, check, doc) (fluidsweep.schema). REQUIRED: the scene must give it.
 SCHEMA: dict[str, dict[str, tuple]] = {
     "domain": {
-        "width": (NUMBER, REQUIRED, _positive, "box width along x, m"),
-        "height": (NUMBER, REQUIRED, _positive, "box height along y, m"),
-        "thickness": (NUMBER, REQUIRED, _positive, "box thickness along z, m"),
-        "gravity": (NUMBER, 9.81, _non_negative, "gravitational acceleration along -y, m/s^2"),
+        "width": (NUMBER, REQUIRED, positive, "box width along x, m"),
+        "height": (NUMBER, REQUIRED, positive, "box height along y, m"),
+        "thickness": (NUMBER, REQUIRED, positive, "box thickness along z, m"),
+        "gravity": (NUMBER, 9.81, non_negative, "gravitational acceleration along -y, m/s^2"),
     },
     "particles": {
-        "count": (int, None, _non_negative, "number of particles (omit with explicit positions)"),
-        "radius": (NUMBER, 5.0e-4, _positive, "particle radius, m"),
-        "density": (NUMBER, 2600.0, _positive, "solid density, kg/m^3"),
-        "youngs_modulus": (NUMBER, 66e9, _positive, "Young's modulus E, Pa"),
+        "count": (int, None, non_negative, "number of particles (omit with explicit positions)"),
+        "radius": (NUMBER, 5.0e-4, positive, "particle radius, m"),
+        "density": (NUMBER, 2600.0, positive, "solid density, kg/m^3"),
+        "youngs_modulus": (NUMBER, 66e9, positive, "Young's modulus E, Pa"),
         "poisson_ratio": (NUMBER, 0.25, _poisson, "Poisson ratio"),
-        "friction": (NUMBER, 0.29, _non_negative, "Coulomb friction coefficient"),
+        "friction": (NUMBER, 0.29, non_negative, "Coulomb friction coefficient"),
         "restitution": (NUMBER, 0.9, _restitution, "normal coefficient of restitution"),
         "damping": (
             str,
             "restitution",
-            _choice("restitution", "critical"),
+            choice("restitution", "critical"),
             '"restitution": damping calibrated to give e; "critical": the thesis\' c = 2',
         ),
         "tangential_damping": (bool, True, None, "damp the tangential spring with the same c(e)"),
@@ -129,26 +119,26 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "velocities": (list, None, _vectors, "explicit velocities [[vx, vy, vz], ...]"),
     },
     "gas": {
-        "density": (NUMBER, 1.23, _positive, "gas density rho_g, kg/m^3 (air, Table 4.1)"),
-        "viscosity": (NUMBER, 1.8e-5, _positive, "gas viscosity mu_g, Pa s (air, Table 4.1)"),
-        "inlet_velocity": (NUMBER, 0.0, _non_negative, "superficial inlet velocity U, m/s"),
+        "density": (NUMBER, 1.23, positive, "gas density rho_g, kg/m^3 (air, Table 4.1)"),
+        "viscosity": (NUMBER, 1.8e-5, positive, "gas viscosity mu_g, Pa s (air, Table 4.1)"),
+        "inlet_velocity": (NUMBER, 0.0, non_negative, "superficial inlet velocity U, m/s"),
         "cells": (list, None, _cells, "[nx, ny] gas cells (default: square, at least 3 diameters)"),
-        "drag": (str, "gidaspow", _choice("gidaspow", "blend"),
+        "drag": (str, "gidaspow", choice("gidaspow", "blend"),
                  '"gidaspow": Ergun below eps 0.8, Wen-Yu above; "blend": joined smoothly'),
-        "void_fraction_floor": (NUMBER, 0.3, _floor, "lowest void fraction a cell may take"),
-        "startup_time": (NUMBER, 0.05, _non_negative,
+        "void_fraction_floor": (NUMBER, 0.3, open_unit, "lowest void fraction a cell may take"),
+        "startup_time": (NUMBER, 0.05, non_negative,
                          "time after the gas starts left out of the pressure-drop statistics, s"),
     },
     "liquid": {
-        "surface_tension": (NUMBER, 0.0, _non_negative, "liquid surface tension gamma, N/m; 0: dry"),
-        "viscosity": (NUMBER, 1e-3, _positive, "liquid viscosity mu_l, Pa s (water 1e-3)"),
+        "surface_tension": (NUMBER, 0.0, non_negative, "liquid surface tension gamma, N/m; 0: dry"),
+        "viscosity": (NUMBER, 1e-3, positive, "liquid viscosity mu_l, Pa s (water 1e-3)"),
         "bridge_volume": (NUMBER, 1e-3, _bridge_volume, "bridge volume over R^3 (Vhat)"),
         "contact_angle": (NUMBER, 0.0, _contact_angle, "contact angle theta, rad"),
-        "min_separation": (NUMBER, 1e-6, _positive, "asperity size S_o flooring h in lubrication, m"),
+        "min_separation": (NUMBER, 1e-6, positive, "asperity size S_o flooring h in lubrication, m"),
         "contact_lubrication": (
             str,
             "off",
-            _choice("floored", "off", "scaled"),
+            choice("floored", "off", "scaled"),
             "the lubrication (eqs 2-18, 2-19) while the particles overlap (h < 0): "
             '"off" (default), none in overlap, the floored value still acting at 0 <= h <= S_o; '
             '"floored", at its S_o floor throughout the contact (the thesis\' laws; a softened '
@@ -159,47 +149,47 @@ SCHEMA: dict[str, dict[str, tuple]] = {
             "(bench wet-collision --softening, studies/accuracy/softening.md); off is the default "
             "because it is the first candidate to bring that error within 5 %",
         ),
-        "added_at": (str, "start", _choice("start", "gas"),
+        "added_at": (str, "start", choice("start", "gas"),
                      '"start": wet from t = 0; "gas": poured and settled dry, bridged at the gas '
                      "start at every pair within S_o of contact"),
     },
     "numerics": {
         "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
         "dt_safety": (NUMBER, 0.2, _fraction, "fraction of the stability bound used by auto dt"),
-        "stiffness_scale": (NUMBER, 1.0, _positive, "factor on E (softening); auto dt follows"),
+        "stiffness_scale": (NUMBER, 1.0, positive, "factor on E (softening); auto dt follows"),
         "gas_substeps": ((str, int), "auto", _substeps,
                          'DEM steps per gas step, or "auto" (a gas Courant number and the drag relaxation '
                          "time decide: coupling.gas_phase.choose_substeps)"),
-        "gas_algorithm": (str, "piso", _choice("simple", "piso"),
+        "gas_algorithm": (str, "piso", choice("simple", "piso"),
                           '"piso": one momentum predictor and gas_piso_correctors pressure '
                           'corrections per gas step; "simple": outer iterations to gas_tolerance '
                           "(bench gas: PISO 2 within the repeat's noise at 0.24 of SIMPLE 1e-6's cost)"),
-        "gas_piso_correctors": (int, 2, _positive, "PISO pressure corrections per gas step"),
-        "gas_tolerance": (NUMBER, 1e-6, _positive, "SIMPLE stops when its normalised residuals are below"),
-        "gas_max_iterations": (int, 200, _positive, "SIMPLE iterations per gas step at most"),
+        "gas_piso_correctors": (int, 2, positive, "PISO pressure corrections per gas step"),
+        "gas_tolerance": (NUMBER, 1e-6, positive, "SIMPLE stops when its normalised residuals are below"),
+        "gas_max_iterations": (int, 200, positive, "SIMPLE iterations per gas step at most"),
         "gas_relaxation_velocity": (NUMBER, 0.7, _fraction, "SIMPLE under-relaxation of the velocities"),
         "gas_relaxation_pressure": (NUMBER, 0.3, _fraction, "SIMPLE under-relaxation of the pressure"),
-        "neighbor_skin": (NUMBER, 0.1, _positive, "Verlet skin as a fraction of the diameter"),
+        "neighbor_skin": (NUMBER, 0.1, positive, "Verlet skin as a fraction of the diameter"),
         "neighbor_search": (
             str,
             "nbs",
-            _choice("nbs", "sort", "brute"),
+            choice("nbs", "sort", "brute"),
             "neighbour search: NBS cells, sort plus binary search, or brute force",
         ),
     },
     "run": {
-        "settle_time": (NUMBER, 0.0, _non_negative, "time to let the pour settle (gas off), s"),
-        "duration": (NUMBER, REQUIRED, _non_negative, "simulated time after settling, s"),
-        "output_interval": (NUMBER, None, _positive, "time between outputs, s (default: 1/20 run)"),
-        "seed": (int, 0, _non_negative, "seed of the lattice perturbation"),
+        "settle_time": (NUMBER, 0.0, non_negative, "time to let the pour settle (gas off), s"),
+        "duration": (NUMBER, REQUIRED, non_negative, "simulated time after settling, s"),
+        "output_interval": (NUMBER, None, positive, "time between outputs, s (default: 1/20 run)"),
+        "seed": (int, 0, non_negative, "seed of the lattice perturbation"),
     },
     "output": {
         "snapshots": (bool, True, None, "write snapshots.h5 and its XDMF sidecar"),
     },
     "parallel": {
-        "slab_axis": (str, "auto", _choice("auto", "x", "y"),
+        "slab_axis": (str, "auto", choice("auto", "x", "y"),
                       'axis the MPI slabs are cut along; "auto": the one that balances best'),
-        "balance": (str, "work", _choice("work", "even"),
+        "balance": (str, "work", choice("work", "even"),
                     '"work": slab faces placed by particles and contacts; "even": equal widths'),
         "rebalance_threshold": (NUMBER, 1.2, _at_least_one,
                                 "move the faces when the busiest slab has this much the mean work"),
@@ -212,67 +202,15 @@ TOP_LEVEL = {"name": (str, "scene", None, "the scene's name")}
 OPTIONAL_TABLES = ("gas", "parallel")
 
 
-def _type_name(t) -> str:
-    if isinstance(t, tuple):
-        return " or ".join(sorted({_type_name(x) for x in t}))
-    return {int: "an integer", float: "a number", str: "a string", bool: "true/false"}.get(
-        t, t.__name__
-    )
-
-
-def _check_value(where: str, value, typ, check):
-    if (
-        isinstance(value, bool)
-        and typ is not bool
-        and bool not in (typ if isinstance(typ, tuple) else (typ,))
-    ):
-        raise SceneError(f"{where} = {value!r}: expected {_type_name(typ)}, not true/false")
-    if not isinstance(value, typ):
-        raise SceneError(f"{where} = {value!r}: expected {_type_name(typ)}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise SceneError(f"{where} = {value!r}: must be a finite number")
-    if check is not None:
-        problem = check(value)
-        if problem:
-            raise SceneError(f"{where} = {value!r}: {problem}")
-    return float(value) if typ is NUMBER else value
-
-
-def _unknown(kind: str, name: str, known) -> SceneError:
-    close = difflib.get_close_matches(name, list(known), n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return SceneError(f"unknown {kind} {name!r}{hint}; known: {', '.join(sorted(known))}")
-
-
 def resolve(data: dict[str, Any]) -> dict[str, Any]:
     """Check a raw scene mapping and return it with every default filled in."""
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        if key in SCHEMA:
-            if not isinstance(value, dict):
-                raise SceneError(f"[{key}] must be a table")
-            continue
-        if key not in TOP_LEVEL:
-            raise _unknown("top-level key or table", key, list(SCHEMA) + list(TOP_LEVEL))
+    check_top_level(data, SCHEMA, TOP_LEVEL)
     typ, default, check, _ = TOP_LEVEL["name"]
-    out["name"] = _check_value("name", data.get("name", default), typ, check)
+    out: dict[str, Any] = {"name": check_value("name", data.get("name", default), typ, check)}
     for table, keys in SCHEMA.items():
         if table in OPTIONAL_TABLES and table not in data:
             continue
-        given = data.get(table, {})
-        for key in given:
-            if key not in keys:
-                raise _unknown(f"key in [{table}]", key, keys)
-        resolved = {}
-        for key, (typ, default, check, _) in keys.items():
-            where = f"{table}.{key}"
-            if key in given:
-                resolved[key] = _check_value(where, given[key], typ, check)
-            elif default is REQUIRED:
-                raise SceneError(f"{where} is required; add `{key} = ...` to the [{table}] table")
-            else:
-                resolved[key] = default
-        out[table] = resolved
+        out[table] = check_table(table, data.get(table, {}), keys)
     _check_consistency(out)
     return out
 
@@ -299,8 +237,6 @@ def _check_consistency(s: dict[str, Any]) -> None:
     elif p["count"] is None:
         raise SceneError("particles.count is required unless particles.positions is given")
     elif p["count"] > 0:
-        from fluidsweep.dem.fill import lattice_geometry
-
         lattice_geometry(p["count"], radius, d["width"], d["height"], d["thickness"])
     if vel is not None:
         if pos is None:
@@ -345,6 +281,34 @@ def _check_positions(pos, radius, d) -> None:
             )
 
 
+GAP_X = 0.03  # at least 3 % of a diameter between neighbours across, as in the LIGGGHTS decks
+GAP_Y = 0.10  # 10 % between rows
+
+
+def lattice_geometry(count: int, radius: float, width: float, height: float, thickness: float):
+    """(columns, layers, pitches ax, ay, az) of the pour's lattice (`fluidsweep.dem.fill`) for
+    `count` spheres; SceneError when the box cannot hold them (checked before anything is written)."""
+    d = 2.0 * radius
+    nx = math.floor(width / ((1 + GAP_X) * d))
+    nz = max(1, math.floor(thickness / ((1 + GAP_X) * d)))
+    if nx < 1:
+        raise SceneError("domain.width is less than one particle diameter plus a gap; widen it")
+    ax = width / nx
+    az = thickness / nz
+    ay = (1 + GAP_Y) * d
+    per_row = nx * nz
+    rows = -(-count // per_row)
+    top = radius + GAP_Y * d + (rows - 1) * ay + radius
+    if top > height:
+        fit = per_row * int((height - 2 * radius - GAP_Y * d) // ay + 1)
+        raise SceneError(
+            f"particles.count = {count}: the lattice needs {rows} rows ({top:.4g} m) but "
+            f"domain.height is {height:.4g} m; at most {fit} particles fit; raise the height or "
+            "lower the count"
+        )
+    return nx, nz, ax, ay, az
+
+
 def _plain(value, where: str = ""):
     """A deep copy of TOML data; TOML's dates and times are not scene values. A key set to None
     (as in `Scene.to_dict()` for an absent optional key) is left out, as TOML would."""
@@ -381,7 +345,7 @@ def _merge_override(data: dict, dotted: str, value) -> None:
             return
         raise SceneError(f"override {dotted!r}: write it as table.key=value, e.g. run.duration=0.5")
     if table not in SCHEMA:
-        raise _unknown("table", table, SCHEMA)
+        raise unknown("table", table, SCHEMA)
     data.setdefault(table, {})[key] = value
 
 

@@ -1,41 +1,17 @@
 """Initial particle placement: a randomly perturbed rectangular lattice (thesis 4.2).
 
-The lattice depends only on the scene (seeded), never on the number of ranks that run it.
+The lattice depends only on the scene (seeded), never on the number of ranks that run it. Its
+geometry (`lattice_geometry`, the gaps) is the scene's: the scene checks that the pour fits.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fluidsweep.scene import SceneError
+from fluidsweep.scene import GAP_X, GAP_Y, lattice_geometry
 
-GAP_X = 0.03  # at least 3 % of a diameter between neighbours across, as in the LIGGGHTS decks
-GAP_Y = 0.10  # 10 % between rows
+__all__ = ["GAP_X", "GAP_Y", "JITTER", "lattice", "lattice_geometry"]
 JITTER = 0.45  # largest perturbation as a fraction of the gap: keeps spheres apart
-
-
-def lattice_geometry(count: int, radius: float, width: float, height: float, thickness: float):
-    """(columns, layers, pitches ax, ay, az) of the lattice for `count` spheres; SceneError when the
-    box cannot hold them (the scene checks this before anything is written)."""
-    d = 2.0 * radius
-    nx = int(np.floor(width / ((1 + GAP_X) * d)))
-    nz = max(1, int(np.floor(thickness / ((1 + GAP_X) * d))))
-    if nx < 1:
-        raise SceneError("domain.width is less than one particle diameter plus a gap; widen it")
-    ax = width / nx
-    az = thickness / nz
-    ay = (1 + GAP_Y) * d
-    per_row = nx * nz
-    rows = -(-count // per_row)
-    top = radius + GAP_Y * d + (rows - 1) * ay + radius
-    if top > height:
-        fit = per_row * int((height - 2 * radius - GAP_Y * d) // ay + 1)
-        raise SceneError(
-            f"particles.count = {count}: the lattice needs {rows} rows ({top:.4g} m) but "
-            f"domain.height is {height:.4g} m; at most {fit} particles fit; raise the height or "
-            "lower the count"
-        )
-    return nx, nz, ax, ay, az
 
 
 def lattice(count: int, radius: float, width: float, height: float, thickness: float, seed: int):

@@ -15,10 +15,26 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fluidsweep.sweep.study import StudyError, check_command, check_options, check_setup
+from fluidsweep.errors import StudyError
+from fluidsweep.schema import at_least, check_table
 
 DEFAULT_PATH = Path("~/.config/fluidsweep/site.toml")
-SLURM_DEFAULTS = ("queue", "account", "walltime", "cores", "memory", "jobs")
+
+
+def _walltime(v):
+    parts = v.replace("-", ":").split(":")
+    return None if all(p.isdigit() for p in parts) and len(parts) <= 4 else 'must look like "HH:MM:SS"'
+
+
+# The [slurm] options (fluidsweep.schema): a site file's defaults, which a study's [slurm] overrides.
+SLURM: dict[str, tuple] = {
+    "queue": (str, None, None, "partition (#SBATCH -p)"),
+    "account": (str, None, None, "account to charge (#SBATCH --account)"),
+    "walltime": (str, "01:00:00", _walltime, "job time limit (#SBATCH -t)"),
+    "cores": (int, None, at_least(1), "cores per job (default: ranks_per_case x 4)"),
+    "memory": (str, "8GB", None, "memory per job, e.g. 8GB"),
+    "jobs": (int, 1, at_least(1), "worker jobs (--slurm) or nodes (the allocation script)"),
+}
 EXAMPLE = """\
 # ~/.config/fluidsweep/site.toml (or --site FILE, or $FLUIDSWEEP_SITE)
 mpiexec = "srun --mpi=pmi2 -n {ranks}"     # the MPI launcher of cases with ranks_per_case > 1
@@ -27,6 +43,20 @@ setup = ["module load python/3.11", "source $HOME/venvs/fluidsweep/bin/activate"
 queue = "compute"
 account = "myproject"
 """
+
+
+def check_command(where: str, value) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or "{ranks}" not in value:
+        raise StudyError(f'{where} = {value!r}: must be a string with "{{ranks}}", e.g. "srun -n {{ranks}}"')
+    return value
+
+
+def check_setup(where: str, value) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(s, str) for s in value):
+        raise StudyError(f'{where} = {value!r}: must be a list of shell lines, e.g. ["module load openmpi"]')
+    return list(value)
 
 
 @dataclass
@@ -74,9 +104,9 @@ def load_site(given: str | None = None) -> Site:
         if not isinstance(slurm, dict):
             raise StudyError("[slurm] must be a table")
         for key in slurm:
-            if key not in SLURM_DEFAULTS:
-                raise StudyError(f"unknown key in [slurm] {key!r}; known: {', '.join(SLURM_DEFAULTS)}")
-        check_options("slurm", slurm)
+            if key not in SLURM:
+                raise StudyError(f"unknown key in [slurm] {key!r}; known: {', '.join(SLURM)}")
+        check_table("slurm", slurm, SLURM, StudyError)
     except StudyError as exc:
         raise StudyError(f"site file {path}: {exc}") from None
     return Site(path, mpiexec, setup, dict(slurm))
@@ -84,4 +114,4 @@ def load_site(given: str | None = None) -> Site:
 
 def slurm_options(site: Site, study_given: dict, flags: dict) -> dict:
     """The [slurm] options in force: the site's defaults, then the study's [slurm], then the flags."""
-    return check_options("slurm", site.slurm | study_given | flags)
+    return check_table("slurm", site.slurm | study_given | flags, SLURM, StudyError)

@@ -11,9 +11,7 @@ the physics it runs, not on how the study spelled it.
 
 from __future__ import annotations
 
-import difflib
 import itertools
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,65 +19,32 @@ from typing import Any
 
 from fluidsweep.errors import SceneError, StudyError
 from fluidsweep.scene import Scene, builtin_scenes
+from fluidsweep.schema import NUMBER, at_least, check_table, check_top_level, check_value, open_unit, positive
+from fluidsweep.sweep.site import DEFAULT_PATH, SLURM, check_command, check_setup
 
-
-def _int_at_least(low):
-    def check(v):
-        return None if v >= low else f"must be an integer >= {low}"
-
-    return check
-
-
-def _positive(v):
-    return None if v > 0 else "must be > 0"
-
-
-def _fraction(v):
-    return None if 0 < v < 1 else "must lie in (0, 1)"
-
-
-def _walltime(v):
-    parts = v.replace("-", ":").split(":")
-    return None if all(p.isdigit() for p in parts) and len(parts) <= 4 else 'must look like "HH:MM:SS"'
-
-
-NUMBER = (int, float)
-# table -> key -> (type, default, check, doc); the same shape as the scene's schema
+# table -> key -> (type, default, check, doc), as the scene's (fluidsweep.schema)
 OPTIONS: dict[str, dict[str, tuple]] = {
     "sweep": {
         "mode": (str, "grid", None, '"grid" (every combination) or "adaptive" (bisect the transition)'),
         "refine": (str, "liquid.surface_tension", None, "adaptive: the key bisected in log scale"),
         "metric": (str, "mixing_rate_per_s", None, "adaptive: the summary metric compared with dry"),
-        "threshold": (NUMBER, 0.5, _fraction, "adaptive: cohesive when metric / metric_dry < this"),
-        "tolerance": (NUMBER, 0.1, _positive, "adaptive: stop when hi / lo - 1 <= this (Ca_g ratio)"),
-        "max_refinements": (int, 12, _int_at_least(1), "adaptive: most bisection cases per line"),
+        "threshold": (NUMBER, 0.5, open_unit, "adaptive: cohesive when metric / metric_dry < this"),
+        "tolerance": (NUMBER, 0.1, positive, "adaptive: stop when hi / lo - 1 <= this (Ca_g ratio)"),
+        "max_refinements": (int, 12, at_least(1), "adaptive: most bisection cases per line"),
     },
     "execution": {
-        "ranks_per_case": (int, 1, _int_at_least(1), "MPI ranks per case; > 1 runs under mpiexec"),
-        "retries": (int, 1, _int_at_least(0), "reruns of a failed case"),
-        "timeout_s": (NUMBER, None, _positive, "wall-clock limit of one case attempt, s"),
+        "ranks_per_case": (int, 1, at_least(1), "MPI ranks per case; > 1 runs under mpiexec"),
+        "retries": (int, 1, at_least(0), "reruns of a failed case"),
+        "timeout_s": (NUMBER, None, positive, "wall-clock limit of one case attempt, s"),
     },
     "numbers": {
-        "voidage": (NUMBER, 0.4, _fraction, "eps of the numbers (PHYSICS.md 9: dry eps_mf, else 0.4)"),
+        "voidage": (NUMBER, 0.4, open_unit, "eps of the numbers (PHYSICS.md 9: dry eps_mf, else 0.4)"),
     },
-    "slurm": {
-        "queue": (str, None, None, "partition (#SBATCH -p)"),
-        "account": (str, None, None, "account to charge (#SBATCH --account)"),
-        "walltime": (str, "01:00:00", _walltime, "job time limit (#SBATCH -t)"),
-        "cores": (int, None, _int_at_least(1), "cores per job (default: ranks_per_case x 4)"),
-        "memory": (str, "8GB", None, "memory per job, e.g. 8GB"),
-        "jobs": (int, 1, _int_at_least(1), "worker jobs (--slurm) or nodes (the allocation script)"),
-    },
+    "slurm": SLURM,
 }
-TOP_LEVEL = {"name", "scene", "set"} | set(OPTIONS)
+TABLES = ("set", *OPTIONS)
 COMMANDS = {"mpiexec": "execution", "setup": "slurm"}  # command keys a study may hold only if trusted
 MODES = ("grid", "adaptive")
-
-
-def _unknown(kind: str, name: str, known) -> StudyError:
-    close = difflib.get_close_matches(name, list(known), n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return StudyError(f"unknown {kind} {name!r}{hint}; known: {', '.join(sorted(known))}")
 
 
 def _flatten(table: dict, where: str) -> dict[str, Any]:
@@ -96,53 +61,14 @@ def _flatten(table: dict, where: str) -> dict[str, Any]:
     return out
 
 
-def _check(where: str, value, typ, check):
-    if isinstance(value, bool) or not isinstance(value, typ):
-        names = {int: "an integer", str: "a string", list: "a list"}
-        want = "a number" if typ is NUMBER else names.get(typ, typ.__name__)
-        raise StudyError(f"{where} = {value!r}: expected {want}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise StudyError(f"{where} = {value!r}: must be a finite number")
-    problem = check(value) if check is not None else None
-    if problem:
-        raise StudyError(f"{where} = {value!r}: {problem}")
-    return value
-
-
 def check_options(table: str, given: dict) -> dict[str, Any]:
     """The options of one table of the study file, checked, with defaults filled in."""
-    keys = OPTIONS[table]
-    out = {}
-    for key, value in given.items():
-        if key not in keys:
-            error = _unknown(f"key in [{table}]", key, keys)
-            if table == "sweep":  # most likely a scene key without its table
-                error = StudyError(f'{error}; swept scene keys are written table.key, e.g. "run.seed"')
-            raise error
-        out[key] = _check(f"{table}.{key}", value, keys[key][0], keys[key][2])
-    for key, (_, default, _, _) in keys.items():
-        out.setdefault(key, list(default) if isinstance(default, list) else default)
-    return out
-
-
-def check_command(where: str, value) -> str | None:
-    if value is None:
-        return None
-    if not isinstance(value, str) or "{ranks}" not in value:
-        raise StudyError(f'{where} = {value!r}: must be a string with "{{ranks}}", e.g. "srun -n {{ranks}}"')
-    return value
-
-
-def check_setup(where: str, value) -> list[str]:
-    if not isinstance(value, list) or not all(isinstance(s, str) for s in value):
-        raise StudyError(f'{where} = {value!r}: must be a list of shell lines, e.g. ["module load openmpi"]')
-    return list(value)
+    hint = '; swept scene keys are written table.key, e.g. "run.seed"' if table == "sweep" else ""
+    return check_table(table, given, OPTIONS[table], StudyError, hint)
 
 
 def refuse_commands(commands: dict[str, Any]) -> StudyError:
     """The error for a study that names commands: where they go now, and the site file to write."""
-    from fluidsweep.sweep.site import DEFAULT_PATH
-
     keys = " and ".join(f"[{COMMANDS[k]}] {k}" for k in commands)
     lines = "\n".join(f"  {k} = {tomlvalue(v)}" for k, v in commands.items())
     return StudyError(
@@ -217,24 +143,19 @@ class Study:
         source: str = "",
         trust_commands: bool = False,
     ) -> Study:
-        for key, value in data.items():
-            if key not in TOP_LEVEL:
-                raise _unknown("top-level key or table", key, TOP_LEVEL)
-            if key in OPTIONS or key == "set":
-                if not isinstance(value, dict):
-                    raise StudyError(f"[{key}] must be a table")
+        check_top_level(data, TABLES, ("name", "scene"), StudyError)
         data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
         commands = {key: data.get(table, {}).pop(key) for key, table in COMMANDS.items()
                     if key in data.get(table, {})}
         if commands and not trust_commands:
             raise refuse_commands(commands)
-        name = _check("name", data.get("name", default_name), str, None)
+        name = check_value("name", data.get("name", default_name), str, None, StudyError)
         if "scene" not in data:
             raise StudyError(
                 'scene is required: add `scene = "thesis-bed"` (a built-in name, or a path relative '
                 "to the study file) at the top"
             )
-        scene = _check("scene", data["scene"], str, None)
+        scene = check_value("scene", data["scene"], str, None, StudyError)
         relative = Path(base_dir) / scene
         if relative.is_file():
             scene = str(relative.resolve())
