@@ -23,8 +23,9 @@ from fluidsweep.analysis.mixing import RANDOM_INTENSITY, fit_mixing_rate, mixing
 from fluidsweep.io.files import write_parquet
 from fluidsweep.scene import Scene
 from fluidsweep.sweep import cases as cs
-from fluidsweep.sweep.execute import StudyRun, run_study
+from fluidsweep.sweep.execute import run_study
 from fluidsweep.sweep.study import Study
+from fluidsweep.sweep.studyrun import StudyRun
 from fluidsweep.sweep.tables import TABLES
 
 GAMMAS = (0.0, 1e-3, 1e-2)

@@ -4,7 +4,9 @@
 missing in `out` and writes `out/results.parquet` and `out/timeseries.parquet`.
 """
 
-from fluidsweep.sweep.execute import StudyReport, local_client, run_study
-from fluidsweep.sweep.study import Case, Study, StudyError
+from fluidsweep.errors import StudyError
+from fluidsweep.sweep.execute import local_client, run_study
+from fluidsweep.sweep.study import Case, Study
+from fluidsweep.sweep.studyrun import StudyReport
 
 __all__ = ["Case", "Study", "StudyError", "StudyReport", "local_client", "run_study"]

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from fluidsweep.sweep import cases as cs
 from fluidsweep.sweep.derived import first_cohesive_bracket
-from fluidsweep.sweep.execute import Runner, StudyRun
 from fluidsweep.sweep.study import Case, Study
+from fluidsweep.sweep.studyrun import Runner, StudyRun
 
 BRACKETED = "bracketed"
 

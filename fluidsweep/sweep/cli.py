@@ -13,8 +13,9 @@ import time
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
+from fluidsweep.errors import ClusterLost, StudyError
 from fluidsweep.sweep.site import Site, load_site, slurm_options
-from fluidsweep.sweep.study import Study, StudyError
+from fluidsweep.sweep.study import Study
 
 SLURM_FLAGS = ("queue", "walltime", "cores", "memory", "jobs", "account")
 WORKER_TIMEOUT_S = 60.0  # --slurm: no worker connected and no worker job queued, for this long: give up
@@ -203,8 +204,6 @@ class ClusterOnDemand:
     def check(self) -> None:
         """Called while the study waits: raises ClusterLost once the --slurm workers are gone."""
         if self.watch and self.watch.lost:
-            from fluidsweep.sweep.execute import ClusterLost
-
             raise ClusterLost(self.watch.lost)
 
     @contextmanager
@@ -242,7 +241,7 @@ class ClusterOnDemand:
 
 def _cmd_sweep(args) -> int:
     from fluidsweep.io.files import write_text
-    from fluidsweep.sweep.execute import ClusterLost, run_study
+    from fluidsweep.sweep.execute import run_study
     from fluidsweep.sweep.slurm import TRUSTED, render_run_job, render_sweep_job
 
     study = Study.from_toml(args.study, trust_commands=args.trust_study_commands)

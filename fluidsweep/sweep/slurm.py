@@ -17,7 +17,8 @@ from pathlib import Path
 
 from dask.utils import parse_bytes
 
-from fluidsweep.sweep.study import Study, StudyError
+from fluidsweep.errors import StudyError
+from fluidsweep.sweep.study import Study
 
 TRUSTED = "the study file (--trust-study-commands)"  # commands["source"] of a trusted study
 
