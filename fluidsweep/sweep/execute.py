@@ -18,12 +18,7 @@ from fluidsweep.sweep.studyrun import Runner, StudyReport, StudyRun
 
 
 def run_study(
-    study: Study,
-    out: str | Path,
-    client,
-    runner: Runner = cs.run_subprocess,
-    retries: int | None = None,
-    stream=None,
+    study: Study, out: str | Path, client, runner: Runner = cs.run_subprocess, retries=None, stream=None
 ) -> StudyReport:
     """Run every case of the study that is not complete in `out`; see the module docstring."""
     if study.options["sweep"]["mode"] == "adaptive":
