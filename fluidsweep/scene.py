@@ -1,9 +1,20 @@
 """The scene: a validated, frozen description of one simulation, read from TOML.
 
-Every key has a type, a default (PHYSICS.md) and a check. Unknown tables or keys, wrong types and
-impossible values raise `SceneError`, whose message names the key and says how to fix it. The
-effects a scene calls for (``dem``, ``bridges``, ``gas``) are derived from it, so that the
-engine assembles only what they need.
+Every key has a type, a default (PHYSICS.md) and a check (`SCHEMA`, in the form of fluidsweep.schema).
+Unknown tables or keys, wrong types and impossible values raise `SceneError`, whose message names the
+key and says how to fix it. The effects a scene calls for (``dem``, ``bridges``, ``gas``) are derived
+from it, so that the engine assembles only what they need.
+
+Scene identity. `Scene.hash()` is a scene's identity: a study's case directory is named by it, and a
+re-run skips every case whose directory holds a finished run of that hash. It is the hash of the
+whole resolved scene, so a new key with a default would change the identity of every scene, and a
+long study would run all its finished cases again. An opt-in effect's key is therefore declared
+identity-neutral (`NEUTRAL`) at its off value, the value with which the physics is exactly what it
+was without the key (rolling friction 0, liquid conservation off, no radius distribution). The hash
+leaves a neutral key out while it has its off value: scenes that do not use the effect keep the
+hash they had before the key existed, and a scene that turns it on gets a new one. Two rules keep
+identities stable: a neutral key's off value may never change, and a key that has been part of
+hashes may never be made neutral. tests/test_scene.py pins the hashes of the built-in scenes.
 """
 
 from __future__ import annotations
@@ -196,10 +207,13 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
 }
 TOP_LEVEL = {"name": (str, "scene", None, "the scene's name")}
-# Tables of the specification that later versions implement: a clear refusal, not a silent ignore.
 # Tables that exist only when the scene has them: no [gas] table, no gas (DESIGN.md).
 # [parallel] changes how a run is split over MPI ranks, never its result.
 OPTIONAL_TABLES = ("gas", "parallel")
+# Identity-neutral keys (module docstring, "Scene identity"): "table.key" -> its off value, the value
+# with which the physics is what it was before the key existed. Scene.hash leaves such a key out while
+# it has that value. An off value may never change, and a key already hashed may never be added here.
+NEUTRAL: dict[str, Any] = {}
 
 
 def resolve(data: dict[str, Any]) -> dict[str, Any]:
@@ -449,8 +463,20 @@ class Scene:
         return _thaw(self.data)
 
     def hash(self) -> str:
-        """SHA-256 of the canonical JSON of the resolved scene (its identity in studies)."""
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """The scene's identity in studies: SHA-256 (16 hex digits) of the canonical JSON of the
+        resolved scene, less each identity-neutral key (`NEUTRAL`) that has its off value.
+
+        So a new opt-in key, declared neutral at its default, leaves the hash of every scene that
+        does not use it as it was, and a scene that turns it on gets a new hash. A neutral key's off
+        value may never change: that would change the identity of every scene that has it.
+        """
+        data = self.to_dict()
+        for dotted, off in NEUTRAL.items():
+            table, _, key = dotted.partition(".")
+            values = data.get(table, {})
+            if key in values and type(values[key]) is type(off) and values[key] == off:
+                del values[key]
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def to_toml(self) -> str:

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from fluidsweep.dem import fill
+from fluidsweep import scene
 from fluidsweep.engine import initial_state
 from fluidsweep.scene import Scene, SceneError, builtin_scenes, parse_override
+from fluidsweep.schema import NUMBER, check_value, non_negative
 
 R = 5.0e-4  # default radius (PHYSICS.md 2)
 BOX = {"width": 0.010, "height": 0.020, "thickness": 0.001}
@@ -214,11 +215,11 @@ def test_particle_wider_than_the_box():
 
 
 def lattice_capacity(width, height, radius):
-    """Spheres that fit fill.lattice in a one-layer box: columns of (1 + GAP_X) d, rows of
+    """Spheres that fit the pour's lattice in a one-layer box: columns of (1 + GAP_X) d, rows of
     (1 + GAP_Y) d starting GAP_Y d above the floor, the top row at least R below the ceiling."""
     d = 2 * radius
-    columns = math.floor(width / ((1 + fill.GAP_X) * d))
-    rows = math.floor((height - 2 * radius - fill.GAP_Y * d) / ((1 + fill.GAP_Y) * d)) + 1
+    columns = math.floor(width / ((1 + scene.GAP_X) * d))
+    rows = math.floor((height - 2 * radius - scene.GAP_Y * d) / ((1 + scene.GAP_Y) * d)) + 1
     return columns * rows
 
 
@@ -414,6 +415,65 @@ ROUND_TRIP = {
     "run": {"duration": 1, "seed": 7},
     "output": {"snapshots": False},
 }
+
+
+EVERY_TABLE = scene_with(name="wet", gas={"inlet_velocity": 0.5}, liquid={"surface_tension": 0.01},
+                         parallel={"balance": "even"})
+# Scene.hash() as it was before issue 16: a case directory is named by it, so a change would make
+# every study run its finished cases again. Never update these; see "Scene identity" in scene.py.
+PINNED = {
+    "thesis-bed": "d680f614b4465bd4",
+    "demo-bed": "9ff738742afd2c26",
+    "test-bed": "50825bc3b495e67f",
+    "explicit": "57b74218f6eb1324",  # ROUND_TRIP: positions, velocities, every kind of value
+    "every table": "655fcaf8f740cc6a",  # EVERY_TABLE: [gas], a wet [liquid], [parallel]
+}
+
+
+def pinned_scene(name: str, overrides=None) -> Scene:
+    data = {"explicit": ROUND_TRIP, "every table": EVERY_TABLE}.get(name)
+    return Scene.from_toml(name, overrides) if data is None else Scene.from_dict(data, overrides)
+
+
+@pytest.mark.parametrize("name", PINNED)
+def test_hashes_never_change(name):
+    assert pinned_scene(name).hash() == PINNED[name]
+
+
+# The shapes of the opt-in keys to come: (table, key, schema entry, off value, a value that turns it on)
+OPT_IN = [
+    ("particles", "rolling_friction", (NUMBER, 0.0, non_negative, "rolling friction"), 0.0, 0.1),
+    ("liquid", "conserve", (bool, False, None, "conserve the liquid"), False, True),
+    ("particles", "radius_distribution", (str, None, None, "radius distribution"), None, "lognormal"),
+]
+
+
+@pytest.mark.parametrize("table, key, spec, off, on", OPT_IN, ids=[k for _, k, *_ in OPT_IN])
+@pytest.mark.parametrize("name", ["thesis-bed", "every table"])
+def test_a_neutral_key_keeps_the_hash_until_it_is_turned_on(monkeypatch, name, table, key, spec, off, on):
+    monkeypatch.setitem(scene.SCHEMA[table], key, spec)
+    assert pinned_scene(name)[table][key] == off
+    assert pinned_scene(name).hash() != PINNED[name]  # a new key changes every hash...
+    monkeypatch.setitem(scene.NEUTRAL, f"{table}.{key}", off)
+    assert pinned_scene(name).hash() == PINNED[name]  # ...unless it is neutral at its off value
+    if off is not None:  # (TOML has no null to write the off value with)
+        assert pinned_scene(name, {f"{table}.{key}": off}).hash() == PINNED[name]
+    turned_on = pinned_scene(name, {f"{table}.{key}": on})
+    assert turned_on.hash() != PINNED[name]
+    assert Scene.from_dict(turned_on.to_dict()).hash() == turned_on.hash()
+
+
+def test_neutral_keys_are_schema_keys_at_a_value_the_scene_resolves_to():
+    """An off value that resolution would not give back as it is (0 for a number, which reads as
+    0.0) would never match, and the key would change every hash."""
+    for dotted, off in scene.NEUTRAL.items():
+        table, _, key = dotted.partition(".")
+        typ, default, check, _ = scene.SCHEMA[table][key]
+        if off is None:
+            assert default is None, dotted
+        else:
+            value = check_value(dotted, off, typ, check)
+            assert type(value) is type(off) and value == off, dotted
 
 
 @pytest.mark.parametrize("source", [*builtin_scenes(), "explicit"])
