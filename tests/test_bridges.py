@@ -1,11 +1,24 @@
-"""Liquid-bridge force laws (PHYSICS.md 5) against independent calculations."""
+"""Liquid-bridge force laws (PHYSICS.md 5) against independent calculations.
 
+The references are computed here, from first principles, not from the laws under test:
+- the exact (Young-Laplace) meniscus between two equal spheres, for the capillary force and the
+  rupture distance, itself checked against the published rupture criteria of Lian et al. (1993) and
+  Willett et al. (2000) and against the toroidal (Fisher) approximation;
+- Reynolds' thin-film equation between two spheres (normal lubrication), integrated numerically
+  with the exact spherical gap;
+- the thin-film equation of a sphere sliding past a plane (tangential lubrication), solved
+  numerically for its cos(theta) pressure mode, which gives the 8/15 of Goldman, Cox & Brenner (1967)
+  and O'Neill & Stewartson (1967) without using it.
+"""
+
+import functools
 import math
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
-from scipy.optimize import brentq
+from scipy.integrate import quad, simpson
+from scipy.linalg import solve_banded
+from scipy.optimize import brentq, minimize_scalar
 
 from fluidsweep.materials import Material, auto_time_step, effective_youngs, shear_modulus
 from fluidsweep.physics.bridges import (
@@ -23,30 +36,157 @@ R = 5.0e-4
 GAMMA = 0.072
 S_O = DEFAULT_MIN_SEPARATION
 
+# ----- the exact meniscus (Young-Laplace) between two equal spheres -------------------------------
+#
+# Unit spheres (lengths over R), contact angle theta, bridge symmetric about the mid-plane x = 0 with
+# its neck (radius y0) there. A meniscus of constant mean curvature transmits the same axial force
+# through every cross-section (Orr, Scriven & Rivas 1975, J. Fluid Mech. 67, 723):
+#   F / (pi gamma R) = 2 y cos(psi) - k y^2,  k = (p_in - p_out) R / gamma,  tan(psi) = dy/dx,
+# so cos(psi) = (f + k y^2) / (2 y) along the meridian, f = F / (pi gamma R) = 2 y0 - k y0^2 at the
+# neck. The meridian meets the sphere (centre at x = h/2 + 1) at filling angle phi, the point
+# (h/2 + 1 - cos phi, sin phi), with psi = pi/2 - phi - theta there (the contact angle); that
+# fixes k for given (phi, y0). Integrating dx/dy = 1/tan(psi) from the neck to the contact line gives
+# the gap h and, with the two spherical caps removed, the volume. Valid for meridians that rise
+# monotonically from the neck (concave bridges: theta up to about 0.5 at these volumes).
 
-def toroidal_contact_force(v_hat):
-    """F / (pi R gamma) of a toroidal bridge (theta = 0) between two touching unit spheres.
 
-    Independent of the Mikami fit: the meridian is a circular arc of radius r1 tangent to both
-    spheres at filling angle phi, r1 = (1 - cos phi) / cos phi, neck radius r2 = tan phi - r1; phi
-    is solved from the liquid volume (solid of revolution minus the two spherical caps). Gorge
-    method: F = 2 pi gamma r2 - pi r2^2 dp, dp = gamma (1/r2 - 1/r1), i.e. F / (pi gamma) = r2 + r2^2 / r1.
+def _meniscus(phi, y0, theta):
+    """(h, V, f) of the meniscus with neck radius y0 and filling angle phi (unit spheres):
+    surface gap h / R, liquid volume V / R^3, force F / (pi gamma R). Raises ValueError when the
+    meridian turns back before reaching the sphere (then the bridge holds more liquid)."""
+    s, st = math.sin(phi), math.sin(phi + theta)
+    k = 2.0 * (s * st - y0) / (s * s - y0 * y0)
+    f = 2.0 * y0 - k * y0 * y0
+
+    def dxdy(y):  # 1 / tan(psi); y = y0 + u^2 takes out the square-root singularity at the neck
+        c = (f + k * y * y) / (2.0 * y)
+        return c / math.sqrt(1.0 - c * c)
+
+    top = math.sqrt(s - y0)
+    opts = dict(epsabs=1e-13, epsrel=1e-11, limit=200)
+    x_c = quad(lambda u: 2.0 * u * dxdy(y0 + u * u), 0.0, top, **opts)[0]
+    v = quad(lambda u: 2.0 * u * math.pi * (y0 + u * u) ** 2 * dxdy(y0 + u * u), 0.0, top, **opts)[0]
+    cap = 1.0 - math.cos(phi)  # the height of the wetted spherical cap
+    return 2.0 * (x_c - cap), 2.0 * (v - math.pi * cap * cap * (3.0 - cap) / 3.0), f
+
+
+def _meniscus_at_volume(y0, v_hat, theta):
+    """(h, f) of the meniscus of neck radius y0 holding the volume v_hat (the filling angle root-found;
+    the volume grows from below zero at phi = asin(y0))."""
+    lo = math.asin(y0) + 1e-6 * y0
+
+    def excess(phi):
+        try:
+            return _meniscus(phi, y0, theta)[1] - v_hat
+        except ValueError:
+            return 1.0
+    step = 1e-3
+    while excess(lo + step) < 0.0:
+        step *= 1.5
+    phi = brentq(excess, lo, lo + step, xtol=1e-14)
+    h, _, f = _meniscus(phi, y0, theta)
+    return h, f
+
+
+@functools.cache
+def young_laplace_rupture(v_hat, theta):
+    """(h_c / R, neck radius at rupture): at fixed volume the gap of the meniscus family has a maximum
+    over the neck radius, the stability limit beyond which no bridge exists (the rupture distance)."""
+    fit = minimize_scalar(lambda ly: -_meniscus_at_volume(math.exp(ly), v_hat, theta)[0],
+                          bounds=(math.log(1e-3), math.log(0.3)), method="bounded", options={"xatol": 1e-7})
+    return -fit.fun, math.exp(fit.x)
+
+
+def _stable_neck(h_hat, v_hat, theta):
+    """The neck radius of the stable meniscus (wider than at rupture) at the gap h_hat."""
+    _, y_rupture = young_laplace_rupture(v_hat, theta)
+    hi = y_rupture
+    while _meniscus_at_volume(hi, v_hat, theta)[0] > h_hat:
+        hi *= 1.25
+    return brentq(lambda y: _meniscus_at_volume(y, v_hat, theta)[0] - h_hat, hi / 1.25, hi, xtol=1e-13)
+
+
+def young_laplace_force(h_hat, v_hat, theta):
+    """F / (pi gamma R) of the stable meniscus at the gap h_hat = h / R."""
+    return _meniscus_at_volume(_stable_neck(h_hat, v_hat, theta), v_hat, theta)[1]
+
+
+def young_laplace_branch(v_hat, theta, n=41):
+    """(h, f) along the stable branch, n necks from contact (h = 0) to rupture, spaced evenly in the
+    filling of the gap (cosine spacing of the neck radius, dense at both ends)."""
+    _, y_rupture = young_laplace_rupture(v_hat, theta)
+    y_contact = _stable_neck(0.0, v_hat, theta)
+    t = 0.5 * (1.0 - np.cos(np.linspace(0.0, math.pi, n)))
+    pairs = [_meniscus_at_volume(y, v_hat, theta) for y in y_contact + (y_rupture - y_contact) * t]
+    return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+
+
+def toroidal_force(h_hat, v_hat, theta=0.0):
+    """F / (pi gamma R) of the toroidal (Fisher 1926) bridge at the gap h_hat = h / R (unit spheres).
+
+    The meridian is a circular arc of radius r1 meeting each sphere at filling angle phi with contact
+    angle theta: r1 = (h/2 + 1 - cos phi) / cos(phi + theta), neck radius
+    r2 = sin phi - r1 (1 - sin(phi + theta)); phi is solved from the liquid volume (solid of revolution
+    minus the two spherical caps). Gorge method: F = 2 pi gamma r2 + pi r2^2 dp,
+    dp = gamma (1/r1 - 1/r2), i.e. F / (pi gamma) = r2 + r2^2 / r1.
     """
 
     def geometry(phi):
-        r1 = (1.0 - math.cos(phi)) / math.cos(phi)
-        r2 = math.tan(phi) - r1
-        zc = 1.0 - math.cos(phi)
+        r1 = (0.5 * h_hat + 1.0 - math.cos(phi)) / math.cos(phi + theta)
+        r2 = math.sin(phi) - r1 * (1.0 - math.sin(phi + theta))
+        zc = 0.5 * h_hat + 1.0 - math.cos(phi)
+        cap = 1.0 - math.cos(phi)
 
         def area(z):
             return math.pi * (r2 + r1 - math.sqrt(r1 * r1 - z * z)) ** 2
 
         solid = quad(area, -zc, zc, epsrel=1e-12)[0]
-        caps = 2.0 * math.pi * zc**2 * (3.0 - zc) / 3.0
-        return solid - caps, r2 + r2 * r2 / r1
+        return solid - 2.0 * math.pi * cap**2 * (3.0 - cap) / 3.0, r2 + r2 * r2 / r1
 
     phi = brentq(lambda p: geometry(p)[0] - v_hat, 1e-3, 1.0, xtol=1e-14)
     return geometry(phi)[1]
+
+
+def toroidal_contact_force(v_hat):
+    """F / (pi R gamma) of a toroidal bridge (theta = 0) between two touching unit spheres: the
+    meridian arc tangent to both spheres, r1 = (1 - cos phi) / cos phi, r2 = tan phi - r1."""
+    return toroidal_force(0.0, v_hat, 0.0)
+
+
+# Published closed forms for the rupture distance of a bridge between equal spheres (lengths over R,
+# volume over R^3): Lian, Thornton & Adams (1993), J. Colloid Interface Sci. 161, 138:
+# h_c = (1 + theta/2) V^(1/3); Willett, Adams, Johnson & Seville (2000), Langmuir 16, 9396, for
+# equal spheres: h_c = (1 + theta/2) (V^(1/3) + 0.1 V^(2/3)).
+def lian_rupture(v_hat, theta):
+    return (1.0 + 0.5 * theta) * v_hat ** (1.0 / 3.0)
+
+
+def willett_rupture(v_hat, theta):
+    return (1.0 + 0.5 * theta) * (v_hat ** (1.0 / 3.0) + 0.1 * v_hat ** (2.0 / 3.0))
+
+
+@pytest.mark.parametrize("v_hat, theta", [(1e-4, 0.0), (1e-3, 0.0), (1e-2, 0.0), (1e-3, 0.3), (1e-3, 0.5)])
+def test_young_laplace_reference_reproduces_published_rupture_criteria(v_hat, theta):
+    # The reference solver's stability limit against the two published criteria, which were fitted to
+    # Young-Laplace solutions and experiments. Measured: Willett within 0.2-0.5 % at theta = 0
+    # (2.6-4 % at theta = 0.3-0.5, where its (1 + theta/2) factor is a rough fit), Lian within 0.5-1.6 %
+    # at theta = 0 and 1.6-3 % at theta > 0. Tolerances: 1 % (Willett, theta = 0), 4.5 % (all others).
+    h_c, _ = young_laplace_rupture(v_hat, theta)
+    tight = 0.01 if theta == 0.0 else 0.045
+    assert willett_rupture(v_hat, theta) == pytest.approx(h_c, rel=tight)
+    assert lian_rupture(v_hat, theta) == pytest.approx(h_c, rel=0.045)
+
+
+@pytest.mark.parametrize("v_hat", [1e-6, 1e-4, 1e-3])
+def test_young_laplace_reference_at_contact(v_hat):
+    # Two independent limits of the reference at contact: Fisher's 2 pi R gamma as V -> 0 (the
+    # contact force falls as about 2 - phi: 1.98 at V = 1e-6, phi = 0.03) and the toroidal bridge,
+    # which Lian et al. (1993) found close to the exact meniscus at small volumes (measured here: 0.3 %
+    # at 1e-6 to 1.5 % at 1e-3; tolerance 2 %).
+    f = young_laplace_force(0.0, v_hat, 0.0)
+    assert f == pytest.approx(toroidal_contact_force(v_hat), rel=0.02)
+    if v_hat <= 1e-6:
+        assert f == pytest.approx(2.0, rel=0.02)
 
 
 def fhat_contact_printed(v_hat, normalisation):
@@ -84,31 +224,61 @@ def test_printed_normalisation_would_break_fishers_limit():
     assert implemented == pytest.approx(fhat_contact_printed(1e-3, 1.0), rel=1e-12)
 
 
-@pytest.mark.parametrize("v_hat, theta", [(1e-4, 0.0), (1e-3, 0.0), (1e-2, 0.0), (1e-3, 0.3)])
-def test_capillary_force_decays_monotonically_and_matches_fit(v_hat, theta):
+# The Mikami fit against the exact meniscus, theta = 0, measured over 0 <= h < h_c(fit): at contact
+# 1.0-3.0 % above; over the whole range within 11 % at Vhat = 1e-3 and 1e-2 and up to 26 % below
+# at Vhat = 1e-4 (its exponential decays too fast in mid-range, 0.4-0.8 h_c); the work of rupture
+# (the force integrated to the rupture distance) within 1.8-4.0 %. These are the fit's own errors,
+# not the reference's (converged to 1e-6, and within 0.5 % of Willett's rupture criterion).
+# Tolerances: 4 % at contact, the measured envelope plus 1 % elsewhere, 5 % on the work.
+FIT_ENVELOPE = {1e-4: 0.27, 1e-3: 0.12, 1e-2: 0.12}
+
+
+@pytest.mark.parametrize("v_hat", [1e-4, 1e-3, 1e-2])
+def test_capillary_force_decays_monotonically_and_matches_young_laplace(v_hat):
+    theta = 0.0
     h_c = rupture_distance(R, v_hat, theta)
     hs = np.linspace(0.0, h_c, 2001)
     f = np.array([capillary_force(h, R, GAMMA, v_hat, theta) for h in hs])
     assert np.all(np.diff(f) < 0.0)
     assert np.all(f > 0.0)
-    # Mikami's fit recomputed here (round-off only: rel 1e-12).
-    ln_v = math.log(v_hat)
-    a = -1.1 * v_hat**-0.53
-    b = (-0.34 * ln_v - 0.96) * theta**2 - 0.019 * ln_v + 0.48
-    c = 0.0042 * ln_v + 0.078
-    expected = math.pi * R * GAMMA * (np.exp(a * hs / R + b) + c)
-    np.testing.assert_allclose(f, expected, rtol=1e-12)
     # Overlap (h < 0) gets exactly the contact value.
     for h in (-1e-9, -1e-6, -0.05 * R):
         assert capillary_force(h, R, GAMMA, v_hat, theta) == f[0]
+    fit = f / (math.pi * R * GAMMA)
+    h_exact, f_exact = young_laplace_branch(v_hat, theta)
+    assert h_exact[0] == pytest.approx(0.0, abs=1e-12)
+    assert fit[0] == pytest.approx(f_exact[0], rel=0.04)
+    inside = h_exact < h_c / R  # where both bridges exist
+    fit_there = [capillary_force(h * R, R, GAMMA, v_hat, theta) / (math.pi * R * GAMMA)
+                 for h in h_exact[inside]]
+    np.testing.assert_allclose(fit_there, f_exact[inside], rtol=FIT_ENVELOPE[v_hat])
+    # the work of rupture, the force integrated from contact to rupture (the reference's h runs from
+    # 0 up to its stability limit)
+    assert simpson(fit, x=hs / R) == pytest.approx(simpson(f_exact, x=h_exact), rel=0.05)
 
 
-@pytest.mark.parametrize("v_hat, theta", [(1e-4, 0.0), (1e-3, 0.0), (1e-2, 0.0), (1e-3, 0.5), (0.05, 1.0)])
+@pytest.mark.xfail(strict=True, reason=(
+    "PHYSICS.md 5 contact-angle caution confirmed by the exact meniscus: with the printed B the fit's "
+    "contact force rises with theta (2.14 at theta = 0.3, 2.66 at 0.5, in pi R gamma) while the exact "
+    "one falls (1.78, 1.62): 20 % and 64 % high. The theta^2 term of eq 2-16 needs checking against "
+    "Mikami et al. (1998); strict, so that a corrected B shows up as XPASS."))
+@pytest.mark.parametrize("theta", [0.3, 0.5])
+def test_capillary_force_with_contact_angle_matches_young_laplace(theta):
+    fit = capillary_force(0.0, R, GAMMA, 1e-3, theta) / (math.pi * R * GAMMA)
+    assert fit == pytest.approx(young_laplace_force(0.0, 1e-3, theta), rel=0.05)
+
+
+@pytest.mark.parametrize("v_hat, theta", [(1e-4, 0.0), (1e-3, 0.0), (1e-2, 0.0), (1e-3, 0.3), (1e-3, 0.5)])
 def test_rupture_distance(v_hat, theta):
-    # eq 2-17 recomputed (round-off only); h_c/R = 0.99 * 1e-3^0.34 = 0.0945 at Vhat = 1e-3, theta = 0.
-    expected = R * (0.62 * theta + 0.99) * v_hat**0.34
-    assert rupture_distance(R, v_hat, theta) == pytest.approx(expected, rel=1e-12)
-    assert rupture_distance(R, 1e-3, 0.0) / R == pytest.approx(0.09455, abs=1e-5)
+    # Against the stability limit of the exact meniscus (the reference itself within 0.5 % of
+    # Willett et al. 2000 at theta = 0). Mikami's fit (eq 2-17) ruptures 5.6-7.4 % short of it at
+    # theta = 0 (as it does of Lian's (1 + theta/2) V^(1/3), from which it differs by 0.6-7 %) and
+    # within 1 % at theta = 0.3-0.5. Tolerance 8 %: the fit's own error, no more.
+    h_exact, _ = young_laplace_rupture(v_hat, theta)
+    assert rupture_distance(R, v_hat, theta) / R == pytest.approx(h_exact, rel=0.08)
+    # dimensional: h_c scales with the bridge radius
+    assert rupture_distance(2.0 * R, v_hat, theta) == pytest.approx(2.0 * rupture_distance(R, v_hat, theta),
+                                                                    rel=1e-12)
 
 
 def test_bridge_radius_is_harmonic_mean():
@@ -136,21 +306,98 @@ def test_lubrication_normal_scales_as_inverse_separation_and_is_floored():
     )
 
 
-def test_lubrication_normal_is_twice_reynolds():
-    # As printed eq 2-18 is twice Reynolds' 6 pi mu (R/2)^2 v / h for two equal spheres (PHYSICS.md 5).
-    mu, v_n, h = 1e-3, 0.1, 2e-5
+def thin_film_squeeze(eps):
+    """Reynolds' thin-film force between two unit spheres at surface gap eps approaching at unit speed,
+    F / (6 pi mu v R), numerically, with the exact spherical gap g(r) = eps + 2 (1 - sqrt(1 - r^2)).
+
+    Squeeze flow: the flux out through radius r is pi r^2 v = -(2 pi r g^3 / (12 mu)) dp/dr, so
+    dp/dr = -6 mu v r / g^3, and with p = 0 at the equator F = int 2 pi r p dr = 6 pi mu v int r^3 / g^3 dr.
+    For the parabolic gap the integral is R / (4 eps): Reynolds' 6 pi mu (R/2)^2 v / h, the leading term
+    of the exact Stokes solution (Jeffrey & Onishi 1984, J. Fluid Mech. 139, 261; Kim & Karrila 1991,
+    ch. 9: the reduced radius R1 R2 / (R1 + R2) = R/2).
+    """
+    def integrand(x):
+        g = eps + 2.0 * (1.0 - math.sqrt(1.0 - x * x))
+        return x**3 / g**3
+
+    knee = math.sqrt(eps)  # the film's width
+    edges = [0.0, knee, min(30.0 * knee, 0.5), 1.0]
+    pieces = zip(edges[:-1], edges[1:], strict=True)
+    return sum(quad(integrand, lo, hi, epsrel=1e-11, limit=200)[0] for lo, hi in pieces)
+
+
+@pytest.mark.parametrize("h_hat", [1e-4, 1e-3, 4e-3])
+def test_lubrication_normal_is_twice_reynolds(h_hat):
+    # Eq 2-18 as printed is twice the thin-film (Reynolds) force between two equal spheres
+    # (PHYSICS.md 5). The thin film with the exact gap departs from Reynolds' parabolic-gap value
+    # R / (4 h) by about 1.4 (h/R) ln(R/h), the curvature of the gap beyond the parabola (measured:
+    # 0.13 % at h = 1e-4 R, 0.97 % at 1e-3 R, 3.0 % at 4e-3 R, the default floor S_o = 1e-6 m):
+    # tolerance 2 (h/R) ln(R/h). The floor is set below h here so that the law acts at h itself.
+    mu, v_n = 1e-3, 0.1
+    h = h_hat * R
+    tolerance = 2.0 * h_hat * math.log(1.0 / h_hat)
+    film = 6.0 * math.pi * mu * v_n * R * thin_film_squeeze(h_hat)
     reynolds = 6.0 * math.pi * mu * (R / 2.0) ** 2 * v_n / h
-    assert -lubrication_normal(h, R, mu, v_n, S_O) == pytest.approx(2.0 * reynolds, rel=1e-12)
+    assert film == pytest.approx(reynolds, rel=tolerance)
+    assert -lubrication_normal(h, R, mu, v_n, 1e-3 * h) == pytest.approx(2.0 * film, rel=tolerance)
+    coefficient = lubrication_normal_coefficient(h, R, mu, 1e-3 * h)
+    assert coefficient * v_n == pytest.approx(2.0 * film, rel=tolerance)
+
+
+def sliding_thin_film(eps, n=20001):
+    """F / (6 pi mu a U) on a sphere (radius a = 1) sliding without rotation at speed U past a plane at
+    surface gap eps, from thin-film theory, numerically (a negative number: the force opposes U).
+
+    Gap H(r) = eps + 1 - sqrt(1 - r^2); the sphere's motion moves the gap pattern, so Reynolds'
+    equation reads div(H^3 grad p) = -6 mu U dH/dx; with p = P(r) cos(theta):
+    (r H^3 P')' = H^3 P / r - 6 r H', P ~ r at the axis, P = 0 at the rim (r = 0.99). Solved by finite
+    differences in s = ln r (tridiagonal). The force on the sphere is the shear stress at its surface,
+    mu U / H + (H/2) dp/dx, plus the pressure's x component, p dH/dx, integrated over the film.
+    The shear alone gives (1/3) ln(1/eps), the pressure (1/5) ln(1/eps): together the 8/15 of O'Neill &
+    Stewartson (1967), J. Fluid Mech. 27, 705, and Goldman, Cox & Brenner (1967), Chem. Eng. Sci. 22,
+    637. The O(1) constant (0.9588) needs the outer Stokes flow, which a thin film does not have.
+    """
+    s = np.linspace(math.log(1e-3 * math.sqrt(eps)), math.log(0.99), n)
+    ds = s[1] - s[0]
+    r = np.exp(s)
+
+    def gap(x):
+        return eps + 1.0 - np.sqrt(1.0 - x * x)
+
+    slope = r / np.sqrt(1.0 - r * r)
+    h3, h3f = gap(r) ** 3, gap(np.exp(0.5 * (s[1:] + s[:-1]))) ** 3
+    bands, rhs = np.zeros((3, n)), np.zeros(n)
+    bands[0, 2:] = h3f[1:] / ds**2
+    bands[1, 1:-1] = -(h3f[1:] + h3f[:-1]) / ds**2 - h3[1:-1]
+    bands[2, :-2] = h3f[:-1] / ds**2
+    rhs[1:-1] = -6.0 * r[1:-1] ** 2 * slope[1:-1]
+    bands[1, 0], bands[0, 1] = 1.0, -math.exp(-ds)  # P proportional to r next to the axis
+    bands[1, -1] = 1.0  # P = 0 at the rim
+    p = solve_banded((1, 1), bands, rhs)
+    dp = np.gradient(p, ds) / r
+    stress = 2.0 * math.pi / gap(r) + math.pi * 0.5 * gap(r) * (dp + p / r) + math.pi * p * slope
+    return -simpson(stress * r * r, x=s) / (6.0 * math.pi)
 
 
 def test_lubrication_tangential():
     mu, v_t = 1e-3, 0.2
-
-    def printed(h):
-        return (8.0 / 15.0 * math.log(R / (2.0 * h)) + 0.9588) * 6.0 * math.pi * mu * R * v_t
-
+    unit = 6.0 * math.pi * mu * R
+    # The logarithm's coefficient, independently: the code's coefficient against ln(R/h) has the
+    # thin film's slope (numerical 0.53301 between h = 1e-4 and 1e-5 R, 0.06 % below 8/15: the
+    # film's O(h ln h) terms). Tolerance 0.5 %.
+    h1, h2 = 1e-4, 1e-5
+    film = (sliding_thin_film(h1) - sliding_thin_film(h2)) / math.log(h1 / h2)
+    f1, f2 = (lubrication_tangential(h * R, R, mu, v_t, 1e-9 * R) for h in (h1, h2))
+    code = (f2 - f1) / (-v_t * unit * math.log(h1 / h2))
+    assert film == pytest.approx(8.0 / 15.0, rel=0.005)
+    assert code == pytest.approx(film, rel=0.005)
+    # The O(1) constant, as printed in Goldman, Cox & Brenner (1967) for a sphere of radius a at gap d
+    # from a plane, f = (8/15) ln(a/d) + 0.9588, from O'Neill's (1964) exact solution: no independent
+    # value is available to this test, and it is the only part checked against a printed number.
+    # Eq 2-19 is that law with a = R and d = 2h (the thesis' R/(2h)).
     for h in (S_O, 3e-6, 1e-5, 1e-4):
-        assert lubrication_tangential(h, R, mu, v_t, S_O) == pytest.approx(-printed(h), rel=1e-12)
+        goldman = 8.0 / 15.0 * math.log(R / (2.0 * h)) + 0.9588
+        assert -lubrication_tangential(h, R, mu, v_t, S_O) / (v_t * unit) == pytest.approx(goldman, rel=1e-12)
     floor = lubrication_tangential(S_O, R, mu, v_t, S_O)
     for h in (0.5 * S_O, 0.0, -1e-6, -0.05 * R):
         assert lubrication_tangential(h, R, mu, v_t, S_O) == floor
