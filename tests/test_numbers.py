@@ -1,5 +1,14 @@
-"""Characterisation numbers (PHYSICS.md section 9) against the printed equations, written out again
-here, against the textbook limits of Wen & Yu, and the `fluidsweep numbers` command."""
+"""Characterisation numbers (PHYSICS.md section 9) against an independent derivation from the
+published packed-bed laws, against the textbook limits of Wen & Yu, and the `fluidsweep numbers`
+command.
+
+The thesis prints no numeric value of Ca_g, Bo_g, Co or u_mf for its bed (its figures only plot
+them), so the granular capillary numbers are derived here from what they mean: the largest
+capillary force over the drag on one particle, the drag being the particle's volume times the bed's
+pressure gradient from the published correlation that each of eqs 4-4, 4-6 and 4-8 names. The
+thesis' drag forces (eqs 4-2, 4-5, 4-7) are exactly that product with pi dropped in print (and
+(1 - eps)^2 printed as (1 - eps^2)); eqs 4-4, 4-6 and 4-8 follow from it with pi restored.
+"""
 
 import json
 import math
@@ -24,24 +33,44 @@ CASES = [
 ]
 
 
+# Published packed-bed pressure gradients (Pa/m) at superficial velocity U, void fraction eps,
+# particle diameter d:
+def carman_kozeny(eps, U, d, mu):
+    # Carman (1937), Trans. Inst. Chem. Eng. 15, 150: Kozeny's constant 5 on the specific surface 6/d,
+    # 5 * 36 = 180
+    return 180.0 * mu * U * (1 - eps) ** 2 / (eps**3 * d**2)
+
+
+def burke_plummer(eps, U, d, rho):
+    # Burke & Plummer (1928), Ind. Eng. Chem. 20, 1196, with Ergun's (1952) constant 1.75
+    return 1.75 * rho * U**2 * (1 - eps) / (eps**3 * d)
+
+
+def ergun_gradient(eps, U, d, mu, rho):
+    # Ergun (1952), Chem. Eng. Prog. 48, 89: 150 viscous, 1.75 inertial
+    return 150.0 * mu * U * (1 - eps) ** 2 / (eps**3 * d**2) + burke_plummer(eps, U, d, rho)
+
+
 @pytest.mark.parametrize("R, rho, gamma, U, eps, rho_g, mu_g, delta", CASES)
 def test_numbers_match_the_printed_equations(R, rho, gamma, U, eps, rho_g, mu_g, delta):
     got = numbers.characterise(R, rho, gamma, U, eps, rho_g, mu_g, delta)
-    weight = 4 / 3 * PI * R**3 * rho * G
-    bond = 2 * PI * R * gamma / weight  # Bo_g = F_c,max / (m g), F_c,max = 2 pi R gamma (eq 4-3)
-    collision = bond * (delta / R) ** 2 / (U**2 / (G * R))  # Bo_g phi_1^2 / phi_4
-    low = eps**3 * gamma / (30 * (1 - eps) ** 2 * mu_g * U)  # eq 4-4
-    high = 12 * eps**3 * gamma / (7 * (1 - eps) * rho_g * U**2 * R)  # eq 4-6
-    general = 12 * eps**3 * gamma / ((1 - eps) * U) * (1 / (300 * (1 - eps) * mu_g + 7 * rho_g * U * R))
+    d = 2 * R
+    volume = PI * d**3 / 6
+    f_c = 2 * PI * R * gamma  # Fisher's (1926) force of a bridge between touching spheres, V -> 0
+    # (test_bridges checks it against the exact meniscus); the thesis' F_c,max, eq 4-3
     want = {
-        "bond": bond,
-        "collision": collision,
-        "capillary": general,
-        "capillary_low_re": low,
-        "capillary_high_re": high,
-        "reynolds": 2 * R * rho_g * U / mu_g,
+        # the largest capillary force over the particle's weight (Nase et al. 2001)
+        "bond": f_c / (rho * volume * G),
+        # cohesive over collisional force, Co = F_c / (m U^2 R / delta^2): the project's reading of
+        # Bo_g phi_1^2 / phi_4 (PHYSICS.md 9), a definition, checked here for form only
+        "collision": f_c / (rho * volume * U**2 * R / delta**2),
+        # F_c over the drag V_p |dp/dz| of the correlation each equation is built on
+        "capillary": f_c / (volume * ergun_gradient(eps, U, d, mu_g, rho_g)),  # eq 4-8
+        "capillary_low_re": f_c / (volume * carman_kozeny(eps, U, d, mu_g)),  # eq 4-4
+        "capillary_high_re": f_c / (volume * burke_plummer(eps, U, d, rho_g)),  # eq 4-6
+        "reynolds": d * rho_g * U / mu_g,
     }
-    # the same closed forms evaluated in another order: agreement to a few ulps
+    # two routes to the same closed forms: agreement to round-off
     assert {k: got[k] for k in want} == pytest.approx(want, rel=1e-12, abs=0)
     assert (got["eps"], got["velocity"], got["bed_height"]) == (eps, U, delta)
 
