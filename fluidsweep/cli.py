@@ -20,13 +20,17 @@ BENCHES = {
         "time per neighbour search against N (thesis Fig 3.3)",
     ),
     "dem": ("dem", "particle-steps per second of dry Hertz-Mindlin beds, beside LIGGGHTS"),
-    "accuracy": ("accuracy", "error against wall time for dt_safety and stiffness_scale"),
     "effects": ("effects", "cost of a DEM step dry, with the bridge code off, and wet"),
-    "gas": ("gas", "pressure-drop change and cost of the gas grid, substeps and SIMPLE tolerance"),
-    "cohesion": ("cohesion", "a released column dry and wet against the granular Bond number (Fig 4.1)"),
-    "wet-collision": ("wet_collision", "critical speed of a bridged head-on pair beside the energy balance"),
     "coupled": ("coupled", "wall time per simulated second with the gas (SIMPLE, PISO) against DEM alone"),
     "scaling": ("scaling", "strong scaling of a fluidised bed on 1 and 2 MPI ranks; bytes per step"),
+}
+# `fluidsweep verify WHAT`: module fluidsweep.verify.<module>, the same interface. `fluidsweep bench
+# WHAT` with these names is the old spelling, kept as an alias.
+VERIFIES = {
+    "accuracy": ("accuracy", "error against wall time for dt_safety and stiffness_scale"),
+    "cohesion": ("cohesion", "a released column dry and wet against the granular Bond number (Fig 4.1)"),
+    "gas": ("gas", "pressure-drop change and cost of the gas grid, substeps and SIMPLE tolerance"),
+    "wet-collision": ("wet_collision", "critical speed of a bridged head-on pair beside the energy balance"),
 }
 
 
@@ -92,12 +96,31 @@ def _run_on(args, comm) -> int:
     return 0
 
 
-def _cmd_bench(args) -> int:
-    module, text = BENCHES[args.what]
-    mod = importlib.import_module(f"fluidsweep.bench.{module}")
-    parser = argparse.ArgumentParser(prog=f"fluidsweep bench {args.what}", description=text)
+def _cmd_tool(args) -> int:
+    """`fluidsweep bench|verify WHAT OPTIONS`: the module's own parser reads OPTIONS."""
+    package, (module, text) = ("bench", BENCHES[args.what]) if args.what in BENCHES else (
+        "verify", VERIFIES[args.what])
+    mod = importlib.import_module(f"fluidsweep.{package}.{module}")
+    parser = argparse.ArgumentParser(prog=f"fluidsweep {args.command} {args.what}", description=text)
     mod.add_arguments(parser)
     return mod.main(parser.parse_args(args.options))
+
+
+def _cmd_report(args) -> int:
+    from fluidsweep.analysis.report import write_report
+    from fluidsweep.errors import ReportError
+
+    try:
+        drawn = write_report(args.dir, args.out, args.velocity, args.surface_tension, args.start_up)
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    made = [name for name, data in drawn.items() if "skipped" not in data]
+    print(f"report in {args.out}: {len(made)} of {len(drawn)} figures, summary.md")
+    for name, data in drawn.items():
+        if "skipped" in data:
+            print(f"  skipped {name}: {data['skipped']}")
+    return 0
 
 
 def _cmd_numbers(args) -> int:
@@ -181,24 +204,66 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--json", action="store_true", help="print one JSON object")
     n.set_defaults(func=_cmd_numbers)
 
+    aliases = ", ".join(sorted(VERIFIES))
     b = sub.add_parser(
         "bench",
-        help="benchmarks",
-        description="Benchmarks, each printing ratios measured in one run (JIT warm-up excluded). "
-        + "; ".join(f"{k}: {v[1]}" for k, v in BENCHES.items()),
+        help="throughput benchmarks",
+        description="Throughput benchmarks, each printing ratios measured in one run (JIT warm-up "
+        "excluded). " + "; ".join(f"{k}: {v[1]}" for k, v in BENCHES.items())
+        + f". Aliases of `fluidsweep verify WHAT` (the old spelling): {aliases}.",
     )
-    b.add_argument("what", choices=sorted(BENCHES), help="which benchmark")
+    b.add_argument("what", choices=[*sorted(BENCHES), *sorted(VERIFIES)],
+                   help=f"which benchmark ({aliases}: aliases of `fluidsweep verify WHAT`)")
     b.add_argument("options", nargs=argparse.REMAINDER, help="its options (fluidsweep bench WHAT -h)")
-    b.set_defaults(func=_cmd_bench)
+    b.set_defaults(func=_cmd_tool)
+    ver = sub.add_parser(
+        "verify",
+        help="verification studies",
+        description="Verification studies, each measuring an error against a reference and what it "
+        "costs. " + "; ".join(f"{k}: {v[1]}" for k, v in VERIFIES.items()) + ".",
+    )
+    ver.add_argument("what", choices=sorted(VERIFIES), help="which study")
+    ver.add_argument("options", nargs=argparse.REMAINDER, help="its options (fluidsweep verify WHAT -h)")
+    ver.set_defaults(func=_cmd_tool)
     from fluidsweep.sweep.cli import add_regime_map_parser, add_sweep_parser
 
     add_sweep_parser(sub)
     add_regime_map_parser(sub)
-
-    from fluidsweep.analysis.report import add_report_parser
-
     add_report_parser(sub)
     return parser
+
+
+def add_report_parser(subparsers) -> None:
+    """`fluidsweep report DIR --out FOLDER` (fluidsweep.analysis.report)."""
+    p = subparsers.add_parser(
+        "report",
+        help="the thesis' figures 4.3 to 4.9 from a study",
+        description="From a study directory (its results.parquet, timeseries.parquet and the cases' "
+        "snapshots.h5), draw the thesis' figures 4.3 to 4.9 as PNG and SVG into FOLDER with summary.md, "
+        "the tables behind them. A figure the study has no data for is skipped with a note.",
+    )
+    p.add_argument("dir", metavar="DIR", help="the study directory (fluidsweep sweep --out DIR)")
+    p.add_argument("--out", required=True, metavar="FOLDER", help="folder for the figures and summary.md")
+    p.add_argument(
+        "--velocity",
+        type=float,
+        metavar="U",
+        help="U [m/s] of figs 4.3 and 4.5 (default: the most surface tensions)",
+    )
+    p.add_argument(
+        "--surface-tension",
+        type=float,
+        metavar="GAMMA",
+        help="gamma [N/m] of figs 4.4 and 4.7 (default: dry)",
+    )
+    p.add_argument(
+        "--start-up",
+        type=float,
+        metavar="S",
+        help="u_mf from the pressure drop from t_gas + S on [s] (default: the cases' gas.startup_time; "
+        "results.parquet's mean and std keep the run's own window)",
+    )
+    p.set_defaults(func=_cmd_report)
 
 
 def main(argv: list[str] | None = None) -> int:

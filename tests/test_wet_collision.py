@@ -1,5 +1,5 @@
 """Wet head-on collisions (issue 3): the simulated critical approach speed against the work-energy
-balance of the bridge laws (fluidsweep.bench.wet_collision)."""
+balance of the bridge laws (fluidsweep.verify.wet_collision)."""
 
 import argparse
 import math
@@ -7,9 +7,9 @@ import math
 import pandas as pd
 import pytest
 
-from fluidsweep.bench import wet_collision as wc
 from fluidsweep.materials import Liquid, Material
 from fluidsweep.physics.bridges import capillary_force
+from fluidsweep.verify import wet_collision as wc
 
 WATER = 1e-3  # Pa s: viscous work 25-41 % of the rebound energy at these critical speeds
 THIN = 1e-5  # Pa s: viscous work below 1 %, capillary dominated
@@ -60,7 +60,7 @@ def test_wet_contact_restitution(rows, gamma):
                                        Liquid.from_scene(floored))
     assert e_floored < 0.9 - 0.005
     # The kernel's contact phase (about 70 steps per contact) against the ODE of its laws: the
-    # dry velocity-Verlet restitution error at dt_safety 0.2 is at most 0.11 % (bench accuracy,
+    # dry velocity-Verlet restitution error at dt_safety 0.2 is at most 0.11 % (verify accuracy,
     # a 1 m/s wall bounce), lubrication adds its lag, first order in c_n(S_o) dt / m* = 4e-4,
     # and the exit speed is interpolated to h = 0 between two steps: 0.2 %.
     assert r["e_contact_sim"] == pytest.approx(r["e_wet_ode"], rel=2e-3)
@@ -126,7 +126,7 @@ def test_viscous_collision_converges_with_time_step():
     assert err[0.05] < 0.015
 
 
-def test_bench_writes_tables(tmp_path):
+def test_study_writes_tables(tmp_path):
     parser = argparse.ArgumentParser()
     wc.add_arguments(parser)
     args = parser.parse_args(

@@ -1,15 +1,15 @@
 """Softening's bias on a wet contact (issue 13 item 4, PHYSICS.md 5 softening warning): the
 simulated critical speed and wet restitution at E x 1e-3 against full stiffness, water at 0.07 N/m
-(fluidsweep.bench.wet_collision.softening), with the thesis' lubrication in contact
+(fluidsweep.verify.wet_collision.softening), with the thesis' lubrication in contact
 (liquid.contact_lubrication "floored") and with the default "off"."""
 
 import math
 
 import pytest
 
-from fluidsweep.bench import wet_collision as wc
 from fluidsweep.materials import Liquid, Material
 from fluidsweep.physics.bridges import capillary_force, lubrication_normal_coefficient
+from fluidsweep.verify import wet_collision as wc
 
 WATER = 1e-3
 GAMMA = 0.07

@@ -26,8 +26,8 @@ import statistics
 import time
 from pathlib import Path
 
-from fluidsweep.bench.tables import markdown, write_csv
 from fluidsweep.engine import Simulation
+from fluidsweep.io.tables import markdown, write_csv
 from fluidsweep.scene import Scene
 
 SETTLED_THESIS = Path(__file__).resolve().parents[2] / "studies" / "umf-dry" / "thesis-bed-settled.toml"

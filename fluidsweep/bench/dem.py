@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from fluidsweep.bench import liggghts
-from fluidsweep.bench.tables import markdown, write_csv
 from fluidsweep.dem.state import DemState
 from fluidsweep.engine import Simulation
+from fluidsweep.io.tables import markdown, write_csv
 from fluidsweep.materials import Material, rayleigh_time, shear_modulus
 from fluidsweep.scene import Scene
 

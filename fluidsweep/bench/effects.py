@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from fluidsweep.bench.dem import SOFT_DT, SOFT_E, contacts_per_particle, lattice, scene_for, width_for
-from fluidsweep.bench.tables import markdown, write_csv
 from fluidsweep.dem.state import DemState
 from fluidsweep.engine import Simulation
+from fluidsweep.io.tables import markdown, write_csv
 from fluidsweep.scene import Scene
 
 RADIUS = 5.0e-4

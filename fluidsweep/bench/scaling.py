@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fluidsweep.bench.tables import markdown, write_csv
+from fluidsweep.io.tables import markdown, write_csv
 from fluidsweep.parallel.launcher import mpiexec_command
 
 KINDS = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles", "gas solve",

@@ -1,4 +1,4 @@
-"""Cohesion against the granular Bond number: `fluidsweep bench cohesion` (issue 3, thesis Fig. 4.1).
+"""Cohesion against the granular Bond number: `fluidsweep verify cohesion` (issue 3, thesis Fig. 4.1).
 
 A planar column of glass spheres (thesis material, d = 1 mm, one diameter thick) is released in a
 box under gravity and left until it comes to rest, dry and wet at surface tensions spanning
@@ -43,11 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fluidsweep.bench.accuracy import thesis_material
-from fluidsweep.bench.tables import fmt, markdown, write_csv
 from fluidsweep.engine import Simulation
+from fluidsweep.io.tables import fmt, markdown
 from fluidsweep.numbers import GRAVITY, bond_number
 from fluidsweep.scene import Scene
+from fluidsweep.verify.common import thesis_material, write_study
 
 CONTACT_GAP = 1e-10  # relative: centres 2R (1 - 1e-10) apart overlap by 1e-13 m, so bridges form
 PERTURBATION = 0.01  # rms initial speed per component, in units of sqrt(g d)
@@ -346,11 +346,7 @@ def main(args: argparse.Namespace) -> int:
     summary = summarise(cases)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "cases.csv", cases)
-    write_csv(out / "cohesion.csv", summary)
     plot(summary, out / "cohesion.png")
     text = report(summary, cfg, time.perf_counter() - wall0)
-    (out / "cohesion.md").write_text(text)
-    print(text)
-    print(f"results in {out}")
+    write_study(out, {"cases.csv": cases, "cohesion.csv": summary}, {"cohesion.md": text})
     return 0

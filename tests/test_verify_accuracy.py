@@ -1,4 +1,4 @@
-"""`fluidsweep bench accuracy --quick`: the tables it writes, and the physics they must show."""
+"""`fluidsweep verify accuracy --quick`: the tables it writes, and the physics they must show."""
 
 import math
 
@@ -29,7 +29,7 @@ BED_COLUMNS = {
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     out = tmp_path_factory.mktemp("accuracy")
-    assert main(["bench", "accuracy", "--quick", "--out", str(out)]) == 0
+    assert main(["verify", "accuracy", "--quick", "--out", str(out)]) == 0
     return out
 
 

@@ -1,4 +1,4 @@
-"""Wet head-on collisions: the critical approach speed of a bridged pair, `fluidsweep bench
+"""Wet head-on collisions: the critical approach speed of a bridged pair, `fluidsweep verify
 wet-collision` (issue 3).
 
 Two equal glass spheres (the thesis-bed material, d = 1 mm, e = 0.9) approach head-on at relative
@@ -40,15 +40,13 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid, solve_ivp
 from scipy.optimize import brentq
 
-from fluidsweep.bench.accuracy import thesis_material
-from fluidsweep.bench.tables import markdown, write_csv
 from fluidsweep.engine import Simulation
+from fluidsweep.io.tables import markdown
 from fluidsweep.materials import Liquid, Material
 from fluidsweep.physics.bridges import (
     CONTACT_LUBRICATION,
@@ -57,6 +55,7 @@ from fluidsweep.physics.bridges import (
     mikami_coefficients,
 )
 from fluidsweep.scene import Scene
+from fluidsweep.verify.common import thesis_material, write_study
 
 SURFACE_TENSIONS = (0.02, 0.07)  # N/m: a low one and water's
 # Pa s. Water first: at its critical speeds both parts matter (viscous work 25-41 % of the
@@ -459,9 +458,6 @@ def main(args: argparse.Namespace) -> int:
         mu = args.viscosities[0] if args.viscosities else VISCOSITIES[0]
         modes = args.contact_lubrication or CONTACT_LUBRICATION
         rows = softening(args.surface_tensions, args.stiffness_scales, mu, rtol, args.dt_safety, modes)
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        write_csv(out / "softening.csv", rows)
         text = "\n".join([
             "# Wet head-on collisions under softening", "",
             f"mu = {mu:g} Pa s, dt_safety {args.dt_safety:g}, bisection to hi / lo - 1 < {rtol:g}; errors "
@@ -471,11 +467,10 @@ def main(args: argparse.Namespace) -> int:
             "floored: at h = S_o; off: none; scaled: floored x stiffness_scale^0.4.", "",
             markdown(rows, SOFTENING_COLUMNS), "",
             f"Total wall time: {time.perf_counter() - wall0:.0f} s.", ""])
-        (out / "softening.md").write_text(text)
-        print(text)
+        write_study(args.out, {"softening.csv": rows}, {"softening.md": text}, done=None)
         return 0
     if args.contact_lubrication and len(args.contact_lubrication) > 1:
-        raise SystemExit("bench wet-collision: one --contact-lubrication without --softening")
+        raise SystemExit("verify wet-collision: one --contact-lubrication without --softening")
     mode = args.contact_lubrication[0] if args.contact_lubrication else None
     rows = []
     for mu in viscosities:
@@ -484,12 +479,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"gamma {gamma:g} N/m, mu {mu:g} Pa s: v_crit {rows[-1]['v_crit_sim']:.4g} m/s "
                   f"(estimate {rows[-1]['v_crit_estimate']:.4g})", flush=True)
     text = report(rows, rtol, args.stiffness_scale, args.dt_safety, time.perf_counter() - wall0)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "wet_collision.csv", rows)
-    (out / "wet_collision.md").write_text(text)
-    print(text)
-    print(f"results in {out}")
+    write_study(args.out, {"wet_collision.csv": rows}, {"wet_collision.md": text})
     return 0
 
 

@@ -1,4 +1,5 @@
-"""`fluidsweep bench gas --quick`: the table it writes, and its batch-means errors on known series."""
+"""`fluidsweep verify gas --quick`: the table it writes, checked against its own raw Delta P series and
+the bed's weight computed by hand, and its batch-means errors on known series."""
 
 import argparse
 import math
@@ -7,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fluidsweep.bench import gas
+from fluidsweep.verify import common, gas
 
 COLUMNS = {
     "knob", "value", "reference", "cells", "cells_across", "gas_substeps", "gas_tolerance", "gas_algorithm",
@@ -26,7 +27,9 @@ def _run(out, *options) -> pd.DataFrame:
     gas.add_arguments(parser)
     assert gas.main(parser.parse_args(["--quick", "--out", str(out), *options])) == 0
     assert "| knob | value | ref |" in (out / "gas.md").read_text()
-    return pd.read_csv(out / "gas.csv")
+    table = pd.read_csv(out / "gas.csv")
+    table.attrs["out"] = out
+    return table
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +37,40 @@ def table(tmp_path_factory):
     return _run(tmp_path_factory.mktemp("gas"))
 
 
-def test_table_structure(table):
+SETTING = ["cells_across", "gas_substeps", "gas_tolerance", "gas_algorithm", "gas_piso_correctors"]
+
+
+@pytest.fixture(scope="module")
+def series(table):
+    """Every run's Delta P samples from gas_series.csv, by (setting, perturbed)."""
+    long = pd.read_csv(table.attrs["out"] / "gas_series.csv")
+    return {key: rows.sort_values("t_gas_s") for key, rows in long.groupby([*SETTING, "perturbed"])}
+
+
+def _raw(series, row) -> pd.DataFrame:
+    return series[(*(row[k] for k in SETTING), row["knob"] == "repeat" and not row["reference"])]
+
+
+def _batch(x: np.ndarray, batches: int) -> tuple[np.ndarray, np.ndarray]:
+    """Batch means, and each batch's first-order share of the std: B consecutive batches of
+    m = n // B samples, the oldest n - m B left out; v_b = mean over batch b of (x - mean x)^2,
+    share v_b / (2 sqrt(mean v_b)) (var = mean v_b, so d std = d var / (2 std))."""
+    m = x.size // batches
+    y = x[x.size - m * batches:].reshape(batches, m)
+    v = np.array([np.mean((b - y.mean()) ** 2) for b in y])
+    return np.array([b.mean() for b in y]), v / (2 * math.sqrt(v.mean()))
+
+
+def _se(values) -> float:
+    """Standard error of the mean of the batch values: sd (ddof 1) / sqrt(B)."""
+    return math.sqrt(sum((v - np.mean(values)) ** 2 for v in values) / (len(values) - 1) / len(values))
+
+
+def test_table_numbers_are_its_series(table, series):
+    """Every number of a row, recomputed by hand from the raw samples that gas_series.csv holds: the
+    mean and std of Delta P, their batch-means errors, the differences from the group's reference row
+    and their paired errors (the batch statistics of the two series sample by sample, B = 4 in
+    --quick), and mean/weight from the bed's weight per area by Archimedes plus the gas head."""
     assert COLUMNS <= set(table.columns)
     assert (table["status"] == "ok").all()
     groups = {k: list(g["value"].astype(str)) for k, g in table.groupby("knob", sort=False)}
@@ -45,6 +81,51 @@ def test_table_structure(table):
         "gas_algorithm": ALGORITHM_ROWS,
         "repeat": ["base", "base, v + 1e-06 m/s noise"],
     }
+    batches = gas.QUICK["batches"]
+    scene = gas.bed_scene(gas.QUICK, gas.QUICK_BASE)
+    p, g, d = scene["particles"], scene["gas"], scene["domain"]
+    solid = p["count"] * 4 / 3 * math.pi * p["radius"] ** 3
+    weight = ((p["density"] - g["density"]) * solid * d["gravity"] / (d["width"] * d["thickness"])
+              + g["density"] * d["gravity"] * d["height"])
+    for _, group in table.groupby("knob", sort=False):
+        ref = group[group["reference"]].iloc[0]
+        x_ref = _raw(series, ref)["pressure_drop_pa"].to_numpy()
+        for _, row in group.iterrows():
+            raw = _raw(series, row)
+            x = raw["pressure_drop_pa"].to_numpy()
+            assert row["samples"] == x.size
+            assert raw["t_gas_s"].iloc[0] == pytest.approx(row["t_first_s"], rel=1e-12)
+            assert np.diff(raw["t_gas_s"]) == pytest.approx(row["sample_interval_s"], rel=1e-9)
+            mean, share = _batch(x, batches)
+            mean_ref, share_ref = _batch(x_ref, batches)
+            expected = {
+                "mean_pa": sum(x) / x.size,
+                "std_pa": math.sqrt(sum((x - sum(x) / x.size) ** 2) / (x.size - 1)),
+                "se_mean_pa": _se(mean),
+                "se_std_pa": _se(share),
+                "d_mean_pa": sum(x) / x.size - sum(x_ref) / x_ref.size,
+                "d_mean_err_pa": _se(mean - mean_ref),
+                "d_std_err_pa": _se(share - share_ref),
+                "weight_pa": weight,
+                "mean_over_weight": sum(x) / x.size / weight,
+            }
+            for key, value in expected.items():
+                assert row[key] == pytest.approx(value, rel=1e-9, abs=1e-10), (row["knob"], row["value"], key)
+            assert row["d_std_pa"] == pytest.approx(row["std_pa"] - ref["std_pa"], abs=1e-10)
+
+
+def test_knobs_act_as_set(table):
+    """The grid and substep knobs do what their values say, by the scene's geometry: square cells of
+    W / n across (ny = round(H n / W)) and cell/d = W / (n d); the gas step is substeps DEM steps
+    (one DEM dt for every row: the variants start from one settled bed)."""
+    scene = gas.bed_scene(gas.QUICK, None)
+    w, h, diameter = scene["domain"]["width"], scene["domain"]["height"], 2 * scene["particles"]["radius"]
+    for _, row in table.iterrows():
+        n = row["cells_across"]
+        assert row["cells"] == f"{n} x {round(h * n / w)}"
+        assert row["cell_diameters"] == pytest.approx(w / n / diameter, rel=1e-12)
+    dem_dt = table["gas_dt_s"] / table["gas_substeps"]
+    assert dem_dt.to_numpy() == pytest.approx(dem_dt.iloc[0], rel=1e-12)
     for col in ("mean_pa", "std_pa", "se_mean_pa", "se_std_pa", "cpu_per_sim_s", "iterations_per_step"):
         assert (table[col] > 0).all(), col
 
@@ -132,7 +213,7 @@ def test_batch_errors_match_theory(phi):
     se^2 of phi = 0.9 low by about 2 sum_k k rho_k / (m tau) = 2 * 90 / (1000 * 19) = 1 %."""
     n, reps, batches = 8000, 300, 8
     x = _ar1(np.random.default_rng(7), phi, n, reps)
-    se = np.array([gas.batch_errors(row, batches) for row in x])
+    se = np.array([common.batch_errors(row, batches) for row in x])
     var_mean = (1 + phi) / ((1 - phi) * n)
     var_std = (1 + phi * phi) / ((1 - phi * phi) * 2 * n)
     assert np.mean(se[:, 0] ** 2) == pytest.approx(var_mean, rel=0.12)
@@ -149,10 +230,10 @@ def test_paired_errors():
     rng = np.random.default_rng(11)
     x, y = _ar1(rng, phi, n, reps), _ar1(rng, phi, n, reps)
     noisy = x + 0.1 * rng.standard_normal((reps, n))
-    independent = np.array([gas.batch_errors(a, batches, b) for a, b in zip(x, y, strict=True)])
+    independent = np.array([common.batch_errors(a, batches, b) for a, b in zip(x, y, strict=True)])
     assert np.mean(independent[:, 0] ** 2) == pytest.approx(2 * (1 + phi) / ((1 - phi) * n), rel=0.12)
     assert np.mean(independent[:, 1] ** 2) == pytest.approx((1 + phi**2) / ((1 - phi**2) * n), rel=0.12)
-    close = np.array([gas.batch_errors(a, batches, b) for a, b in zip(noisy, x, strict=True)])
+    close = np.array([common.batch_errors(a, batches, b) for a, b in zip(noisy, x, strict=True)])
     assert np.mean(close[:, 0] ** 2) == pytest.approx(0.01 / n, rel=0.12)
     assert np.mean(close[:, 1] ** 2) == pytest.approx(0.01 / n, rel=0.12)
-    assert gas.batch_errors(x[0], batches, x[0]) == (0.0, 0.0)
+    assert common.batch_errors(x[0], batches, x[0]) == (0.0, 0.0)

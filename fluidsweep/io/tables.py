@@ -1,4 +1,5 @@
-"""Tables that the benchmarks print and write: markdown for people, CSV for tools."""
+"""Tables that the benchmarks and verification studies print and write: markdown for people, CSV for
+tools."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 
 
 def fmt(v) -> str:
+    """A cell: strings, booleans and integers as they are, other numbers to 4 digits, NaN as -."""
     if isinstance(v, str):
         return v
     if isinstance(v, bool):

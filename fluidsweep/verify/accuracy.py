@@ -1,4 +1,4 @@
-"""What accuracy costs in time, for the DEM: `fluidsweep bench accuracy` (issue 2).
+"""What accuracy costs in time, for the DEM: `fluidsweep verify accuracy` (issue 2).
 
 Two sweeps of the numerics, each case measured three ways on the thesis bed's material (glass,
 E = 66 GPa times numerics.stiffness_scale, e = 0.9):
@@ -25,15 +25,15 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
 from fluidsweep.analysis.bed import packing_fraction
-from fluidsweep.bench.tables import fmt, markdown, write_csv
 from fluidsweep.engine import RunFailed, Simulation
+from fluidsweep.io.tables import fmt, markdown
 from fluidsweep.materials import hertz_contact_time
 from fluidsweep.scene import Scene
+from fluidsweep.verify.common import thesis_material, write_study
 
 DT_SAFETY = (0.05, 0.1, 0.2, 0.5)  # swept at the softest stiffness
 STIFFNESS = (1.0, 1e-1, 1e-2, 1e-3)  # swept at STIFFNESS_DT_SAFETY
@@ -42,17 +42,10 @@ BOUNCE_EXTRA_DT_SAFETY = (1.0,)  # restitution only, beyond the grid: where 1 % 
 # m/s: the speed the auto dt is sized for in both scenes (engine.choose_time_step: the bed's free
 # fall over its 2 x 20 mm height is slower), so the bounce and the bed step alike
 IMPACT_SPEED = 1.0
-MATERIAL_KEYS = ("radius", "density", "youngs_modulus", "poisson_ratio", "friction", "restitution")
 
 FULL = {"particles": 200, "width": 0.020, "settle_time": 0.1, "seeds": 6, "phases": 8}
 QUICK = {"particles": 40, "width": 0.006, "settle_time": 0.03, "seeds": 2, "phases": 2}
 QUICK_GRID = {"dt_safety": (0.2, 0.5), "stiffness": (1e-2, 1e-3)}
-
-
-def thesis_material() -> dict:
-    """The particle material of the built-in thesis-bed scene (Table 4.1, e = 0.9)."""
-    p = Scene.from_toml("thesis-bed")["particles"]
-    return {k: p[k] for k in MATERIAL_KEYS}
 
 
 def _bounce_scene(material: dict, stiffness: float, dt_safety: float, height: float) -> Scene:
@@ -140,7 +133,7 @@ def overlap_now(sim: Simulation) -> float:
     return worst
 
 
-def settle(material, stiffness, dt_safety, particles, width, settle_time, seed=0) -> dict:
+def settle_bed(material, stiffness, dt_safety, particles, width, settle_time, seed=0) -> dict:
     """Pour and settle one bed; its packing fraction, overlaps and the stepping's wall time."""
     sim = Simulation(bed_scene(material, stiffness, dt_safety, particles, width, settle_time, seed))
     steps = round(settle_time / sim.dt)
@@ -272,10 +265,10 @@ def main(args: argparse.Namespace) -> int:
     bed = (cfg["particles"], cfg["width"], cfg["settle_time"])
     beds = []
     for s, d in cases:
-        beds.append(settle(material, s, d, *bed))
+        beds.append(settle_bed(material, s, d, *bed))
         print(f"bed: stiffness_scale {s:g}, dt_safety {d:g}: {beds[-1]['status']}", flush=True)
     same = [b for b in beds if (b["stiffness_scale"], b["dt_safety"]) == (soft, dts_ref)]
-    same += [settle(material, soft, dts_ref, *bed, seed=k) for k in range(1, cfg["seeds"])]
+    same += [settle_bed(material, soft, dts_ref, *bed, seed=k) for k in range(1, cfg["seeds"])]
     rows, ref = _compare(beds, bounces)
     noise = {
         "case": (soft, dts_ref),
@@ -286,14 +279,8 @@ def main(args: argparse.Namespace) -> int:
         "dt_safety": dts_ref,
     }
     text = report(rows, list(bounces.values()), ref, cfg, noise, time.perf_counter() - wall0)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "accuracy.csv", rows)
-    write_csv(out / "restitution.csv", list(bounces.values()))
-    write_csv(out / "seeds.csv", same)
-    (out / "accuracy.md").write_text(text)
-    print(text)
-    print(f"results in {out}")
+    write_study(args.out, {"accuracy.csv": rows, "restitution.csv": list(bounces.values()),
+                           "seeds.csv": same}, {"accuracy.md": text})
     return 0
 
 

@@ -1,4 +1,4 @@
-"""What accuracy costs in time, for the gas: `fluidsweep bench gas` (issue 4).
+"""What accuracy costs in time, for the gas: `fluidsweep verify gas` (issue 4).
 
 A small bubbling bed (demo-bed-like: `particles` glass spheres of 1 mm, E softened by
 numerics.stiffness_scale, in a `width` x `height` x 1 mm box, exactly planar) is poured and settled
@@ -20,7 +20,7 @@ Measured per variant, after `startup` s of gas (left out): the bed pressure drop
 deviation; the CPU and wall time of `Simulation.advance` per simulated second (gas on).
 
 Noise. Delta P of a bubbling bed fluctuates with the bubbles' correlation time, so its mean and std
-over a finite window are uncertain. Their standard errors come from batch means (`batch_errors`):
+over a finite window are uncertain. Their standard errors come from batch means (`common.batch_errors`):
 the window is cut into `batches` equal batches, se(mean) = sd(batch means) / sqrt(B), and se(std)
 from the batch variances by the delta method. A difference from the reference gets its error from
 the batch-wise differences of the two series (paired): variants that start from one bed stay
@@ -46,14 +46,14 @@ import argparse
 import copy
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
-from fluidsweep.bench.tables import fmt, markdown, write_csv
 from fluidsweep.engine import RunFailed, Simulation
+from fluidsweep.io.tables import fmt, markdown
 from fluidsweep.numbers import u_mf_wen_yu
 from fluidsweep.scene import Scene
+from fluidsweep.verify.common import batch_errors, code_version, correlation_time, settle, write_study
 
 FULL = {
     "particles": 300,
@@ -129,56 +129,6 @@ def bed_scene(cfg: dict, setting: dict | None) -> Scene:
         data["gas"] = {"inlet_velocity": cfg["velocity"], "cells": [nx, max(2, round(h * nx / w))]}
         data["numerics"] |= {k: v for k, v in setting.items() if k != "cells_across"}
     return Scene.from_dict(data)
-
-
-def settle(cfg: dict):
-    """Pour and settle the bed once, gas off: the DEM state every variant starts from."""
-    sim = Simulation(bed_scene(cfg, None))
-    sim.advance(round(cfg["settle_time"] / sim.dt))
-    return sim.state, sim.dt
-
-
-def batch_values(x: np.ndarray, batches: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-batch means and linearised standard deviations of a series cut into `batches` equal
-    consecutive batches (the oldest remainder dropped): with v_b the mean squared deviation of batch b
-    from the overall mean and s = sqrt(mean v_b), the std's first-order term v_b / (2 s)."""
-    m = x.size // batches
-    if m < 2:
-        raise ValueError(f"{x.size} samples cannot form {batches} batches of 2 or more")
-    y = x[x.size - m * batches :].reshape(batches, m)
-    v = ((y - y.mean()) ** 2).mean(axis=1)
-    return y.mean(axis=1), (v / (2.0 * math.sqrt(v.mean())) if v.mean() > 0 else 0.0 * v)
-
-
-def _se(values: np.ndarray) -> float:
-    return float(values.std(ddof=1) / math.sqrt(values.size))
-
-
-def batch_errors(x: np.ndarray, batches: int, ref: np.ndarray | None = None) -> tuple[float, float]:
-    """Batch-means standard errors of the mean and of the standard deviation of a correlated series:
-    se(mean) = sd(batch means) / sqrt(B) and se(std) = sd(v_b / (2 s)) / sqrt(B) (delta method, with
-    `batch_values`). With `ref`, a series at the same times, the errors of mean(x) - mean(ref) and
-    std(x) - std(ref) from the batch-wise differences (paired: right whether or not the two runs are
-    correlated, and exactly 0 when they are the same run)."""
-    mean, lin = batch_values(x, batches)
-    if ref is not None:
-        mean_ref, lin_ref = batch_values(ref, batches)
-        mean, lin = mean - mean_ref, lin - lin_ref
-    return _se(mean), _se(lin)
-
-
-def correlation_time(x: np.ndarray, interval: float) -> float:
-    """Integrated autocorrelation time interval (1/2 + sum_k rho_k) of a series sampled every
-    `interval`, the sum stopped at the first rho_k <= 0; batch means are trustworthy when a batch is
-    much longer than it (the variance of the mean is 2 tau sigma^2 / T for a window T)."""
-    y = x - x.mean()
-    f = np.fft.rfft(y, 2 * y.size)
-    acov = np.fft.irfft(f * f.conj())[: y.size]
-    if acov[0] <= 0.0:
-        return 0.0
-    rho = acov[1:] / acov[0]
-    stop = np.flatnonzero(rho <= 0.0)
-    return float(interval * (0.5 + rho[: stop[0] if stop.size else rho.size].sum()))
 
 
 def bed_weight(sim: Simulation) -> float:
@@ -308,23 +258,6 @@ def series_rows(runs: dict, series: dict, repeat: dict | None, repeat_series) ->
     return out
 
 
-def code_version() -> str:
-    """The git commit of the code that ran, and the files of the package that differ from it."""
-    import subprocess
-
-    here = Path(__file__).resolve().parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
-                                check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "."], cwd=here.parent,
-                               capture_output=True, text=True, check=True).stdout.split("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    changed = [line[3:] for line in dirty if line.strip()]
-    return f"commit {commit}" + (f", with uncommitted changes in {', '.join(changed)}" if changed else
-                                 ", fluidsweep/ unchanged from it")
-
-
 def main(args: argparse.Namespace) -> int:
     wall0 = time.perf_counter()
     cfg = dict(QUICK if args.quick else FULL)
@@ -342,7 +275,7 @@ def main(args: argparse.Namespace) -> int:
     lcm = math.lcm(base["gas_substeps"], *(dict(base, **changes)["gas_substeps"]
                                            for entries, _ in every_group.values() for _, changes in entries))
     version = code_version()
-    settled, dt = settle(cfg)
+    settled, dt = settle(bed_scene(cfg, None))
     runs, series = {}, {}
     for key, s in settings.items():
         runs[key], series[key] = measure(cfg, s, settled, dt, lcm)
@@ -354,13 +287,9 @@ def main(args: argparse.Namespace) -> int:
     rows = tabulate(runs, series, repeat, repeat_series, base, groups, cfg["batches"])
 
     text = report(rows, cfg, base, dt, time.perf_counter() - wall0, version)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "gas.csv", rows)
-    write_csv(out / "gas_series.csv", series_rows(runs, series, repeat, repeat_series))
-    (out / "gas.md").write_text(text)
-    print(text)
-    print(f"results in {out}")
+    write_study(args.out, {"gas.csv": rows,
+                           "gas_series.csv": series_rows(runs, series, repeat, repeat_series)},
+                {"gas.md": text})
     return 0
 
 
