@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from fluidsweep import Scene, SceneError
-from fluidsweep.bench import wet_collision as wc
 from fluidsweep.dem.forces import pair_forces_wet
 from fluidsweep.materials import Liquid, Material
 from fluidsweep.physics.bridges import contact_lubrication_factor
+from fluidsweep.verify import wet_collision as wc
 
 R, MU, S_O, GAMMA = 5e-4, 1e-3, 1e-6, 0.07
 
