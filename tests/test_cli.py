@@ -7,7 +7,7 @@ import sys
 import pytest
 
 import fluidsweep.engine as engine
-from fluidsweep.cli import BENCHES, main
+from fluidsweep.cli import BENCHES, VERIFIES, main
 from fluidsweep.engine import Simulation
 
 TINY = ["--set", "run.settle_time=0.002", "--set", "run.duration=0.002", "--set", "run.output_interval=0.001"]
@@ -136,7 +136,9 @@ def test_interrupt_exits_130_and_resume_finishes(tmp_path, capsys, monkeypatch):
 
 
 @pytest.mark.parametrize(
-    "command, needles", [("run", ["--out", "--set", "--resume", "--quiet"]), ("bench", sorted(BENCHES))]
+    "command, needles",
+    [("run", ["--out", "--set", "--resume", "--quiet"]), ("bench", [*sorted(BENCHES), *sorted(VERIFIES)]),
+     ("verify", sorted(VERIFIES))],
 )
 def test_help(capsys, command, needles):
     with pytest.raises(SystemExit) as info:
@@ -152,3 +154,16 @@ def test_unknown_bench_exits_2(capsys):
         main(["bench", "no-such-bench"])
     assert info.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("what", sorted(VERIFIES))
+def test_bench_keeps_the_verification_studies_as_aliases(capsys, what):
+    """`fluidsweep bench WHAT` for a verification study is `fluidsweep verify WHAT`: the same options."""
+    texts = []
+    for command in ("verify", "bench"):
+        with pytest.raises(SystemExit) as info:
+            main([command, what, "--help"])
+        assert info.value.code == 0
+        text = capsys.readouterr().out.replace(f"fluidsweep {command} {what}", "PROG")
+        texts.append(" ".join(text.split()))  # the usage lines wrap at other places
+    assert texts[0] == texts[1] and "--out" in texts[0]
