@@ -10,7 +10,6 @@ as the engine computes them (mixing fit of analysis/mixing.py, pressure-drop win
 
 from __future__ import annotations
 
-import argparse
 import math
 
 import numpy as np
@@ -18,12 +17,13 @@ import pandas as pd
 import pytest
 
 from fluidsweep import numbers
+from fluidsweep.analysis.derived import umf_by_surface_tension
 from fluidsweep.analysis.mixing import RANDOM_INTENSITY, fit_mixing_rate
-from fluidsweep.analysis.report import FIGURES, add_report_parser, write_report
+from fluidsweep.analysis.report import FIGURES, write_report
+from fluidsweep.cli import main
 from fluidsweep.io.files import write_json, write_parquet
 from fluidsweep.io.snapshots import SnapshotWriter
 from fluidsweep.sweep import cases as cs
-from fluidsweep.sweep.derived import umf_by_surface_tension
 from fluidsweep.sweep.study import Study
 from fluidsweep.sweep.tables import write_tables
 
@@ -181,7 +181,7 @@ def report(study, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def derived_umf(report):
-    """derived.umf_by_surface_tension on the study's finite pressure-drop samples, indexed by gamma."""
+    """umf_by_surface_tension on the study's finite pressure-drop samples, indexed by gamma."""
     _, _, results, timeseries = report
     finite = timeseries[timeseries["pressure_drop_pa"].notna()]
     return umf_by_surface_tension(results, finite, STARTUP).set_index("surface_tension")
@@ -345,13 +345,6 @@ def test_summary_lists_the_tables_and_the_failed_case(report):
         assert case["case_id"] in summary
 
 
-def _cli(argv):
-    parser = argparse.ArgumentParser(prog="fluidsweep")
-    add_report_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
 def test_a_dry_study_skips_the_wet_figures_with_a_note(study, tmp_path, capsys):
     root = tmp_path / "dry-study"
     root.mkdir()
@@ -360,7 +353,7 @@ def test_a_dry_study_skips_the_wet_figures_with_a_note(study, tmp_path, capsys):
     write_parquet(root / "timeseries.parquet", pd.read_parquet(study / "timeseries.parquet"))
     (root / "cases").symlink_to(study / "cases")
     out = tmp_path / "figures"
-    assert _cli(["report", str(root), "--out", str(out)]) == 0
+    assert main(["report", str(root), "--out", str(out)]) == 0
     summary = (out / "summary.md").read_text()
     skipped = {
         "fig4_3_bed_snapshots",
@@ -376,12 +369,12 @@ def test_a_dry_study_skips_the_wet_figures_with_a_note(study, tmp_path, capsys):
 
 
 def test_bad_input_exits_2_with_a_clear_message(study, tmp_path, capsys):
-    assert _cli(["report", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["report", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
     assert "no such study directory" in capsys.readouterr().err
-    assert _cli(["report", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "no results table" in capsys.readouterr().err
-    assert _cli(["report", str(study), "--out", str(tmp_path / "o"), "--velocity", "0.45"]) == 2
+    assert main(["report", str(study), "--out", str(tmp_path / "o"), "--velocity", "0.45"]) == 2
     assert "--velocity 0.45: no ok case" in capsys.readouterr().err
     (tmp_path / "file").write_text("")
-    assert _cli(["report", str(study), "--out", str(tmp_path / "file")]) == 2
+    assert main(["report", str(study), "--out", str(tmp_path / "file")]) == 2
     assert "a file, not a folder" in capsys.readouterr().err
