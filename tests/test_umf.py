@@ -1,18 +1,26 @@
-"""Minimum fluidisation velocity from pressure-drop series (PHYSICS.md 10), on synthetic data.
+"""Minimum fluidisation velocity from pressure-drop series (PHYSICS.md 10).
 
-The synthetic bed: Delta P(t) = W + white noise of std S0 (the steady bed) + A max(0, u - U0) x(t),
-where x is a unit-variance AR(1) process with correlation time TAU (the bubbling fluctuation), plus a
-start-up transient that the window t >= START_UP must cut off. The fluctuation's std therefore rises
-linearly from U0 and adds to the floor in quadrature, the model `umf_fluctuation` fits.
+Three kinds of data:
+- the hinge bed: Delta P(t) = W + white noise of std S0 (the steady bed) + A max(0, u - U0) x(t),
+  where x is a unit-variance AR(1) process with correlation time TAU, plus a start-up transient that
+  the window t >= START_UP must cut off. Its std rises linearly from U0 and adds to the floor in
+  quadrature: the very model `umf_fluctuation` fits, so it checks the mechanics (window, exact
+  hinge, edges), not the location of a real onset;
+- the bubbling bed, not generated from the fitted model: the two-phase theory's bubbles as shot
+  noise (Poisson eruptions, each a decaying pressure pulse), with a sharp, known onset U0;
+- the committed dry u_mf study's simulated series (tests/data/umf_dry_pressure_drop.csv), against
+  Ergun's u_mf at the bed's measured void fraction.
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from scipy.signal import lfilter
 
+from fluidsweep import numbers
 from fluidsweep.analysis.umf import (
     pressure_drop_stats,
     umf_change_percent,
@@ -81,23 +89,82 @@ def test_stats_empty_or_short_window():
         pressure_drop_stats(t, np.ones_like(t), start_up=0.95)
 
 
-def test_fluctuation_onset_within_stated_uncertainty():
-    # Over 10 seeds the known onset U0 must lie within 3 stated sigmas every time, and the sigmas
-    # must be honest in both directions: the rms of (u_mf - U0) / sigma must be near 1 (its sampling
-    # spread over 10 seeds is about 1/sqrt(20) = 0.22; 0.5 to 1.6 allows over 2.5 of those). A
-    # stated sigma below a quarter of the velocity spacing (0.015 m/s) shows the hinge resolves the
-    # onset between measured velocities rather than only bracketing it.
-    z = []
-    for seed in range(10):
-        result = umf_from_series(bed_cases(VELOCITIES, seed), start_up=START_UP)
-        fluct = result["fluctuation"]
+def bubbling_series(u, rng, size_exponent, rate=400.0, amplitude=60.0, tau=0.02):
+    """(t, Delta P) of a bubbling bed at superficial velocity u: the two-phase theory (Toomey &
+    Johnstone 1952, Chem. Eng. Prog. 48, 220) sends the gas in excess of u_mf = U0 through the bed as
+    bubbles, so bubbles erupt at a rate proportional to u - U0 (`rate` per s per m/s, Poisson in
+    time), each a pressure pulse of random sign and size, amplitude (h / 0.27)^q N(0, 1) with
+    h = u - U0, decaying over tau; the steady bed's white noise S0 and the start-up transient of
+    `bed_series` come on top. By Campbell's theorem the pulses' variance is rate h <a^2> tau / 2, so
+    std grows as h^(1/2 + q): q = 0, bubbles of one size (a square-root onset); q = 1/2, bubbles
+    growing with the excess gas (a linear rise, as Puncochar et al. 1985 measured); q = 1, faster.
+    The signal is intermittent (a few bubbles per second just above U0), not Gaussian."""
+    t = np.arange(int(round(DURATION / DT))) * DT
+    h = max(u - U0, 0.0)
+    arrivals = rng.integers(0, t.size, rng.poisson(rate * h * DURATION))
+    kicks = np.zeros_like(t)
+    np.add.at(kicks, arrivals, amplitude * (h / 0.27) ** size_exponent * rng.standard_normal(arrivals.size))
+    pulses = lfilter([1.0], [1.0, -math.exp(-DT / tau)], kicks)
+    return t, W + S0 * rng.standard_normal(t.size) + pulses + 800.0 * np.exp(-t / 0.03)
+
+
+def bubbling_cases(size_exponent, seed):
+    rng = np.random.default_rng(seed)
+    cases = []
+    for u in VELOCITIES:
+        t, dp = bubbling_series(u, rng, size_exponent)
+        cases.append({"velocity": u, "t": t, "pressure_drop_pa": dp})
+    return cases
+
+
+@pytest.mark.parametrize("size_exponent", [0.0, 0.5, 1.0])
+def test_fluctuation_onset_of_a_bubbling_bed_within_its_velocity_bracket(size_exponent):
+    # The data set is not the fitted model's: shot noise (intermittent, non-Gaussian), and for q = 0
+    # and 1 a rise of another shape (std ~ h^0.5, h^1.5) than the hinge's linear one. A linear rise
+    # extrapolated from a concave one (q = 0) lands below the onset, at the last steady velocity
+    # (measured 0.598-0.606 over 20 seeds); from a convex one (q = 1) above it (0.642-0.655); q = 1/2:
+    # 0.607-0.644. Without knowing the shape, the data locate the onset only within the bracket of
+    # the measured velocities around it, (0.60, 0.66): that, less 0.005 m/s (a twelfth of the 0.06
+    # spacing, for the q = 0 hug of the last steady point), is the tolerance.
+    below, above = VELOCITIES[VELOCITIES < U0].max(), VELOCITIES[VELOCITIES > U0].min()
+    for seed in range(3):
+        fluct = umf_from_series(bubbling_cases(size_exponent, seed), start_up=START_UP)["fluctuation"]
         assert fluct["status"] == "located"
-        assert fluct["uncertainty"] < 0.015
-        lo, hi = fluct["interval"]
-        assert lo <= fluct["u_mf"] <= hi
-        z.append((fluct["u_mf"] - U0) / fluct["uncertainty"])
-    assert np.max(np.abs(z)) < 3.0
-    assert 0.5 < math.sqrt(np.mean(np.square(z))) < 1.6
+        assert below - 0.005 <= fluct["u_mf"] <= above, (seed, fluct["u_mf"])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the stated uncertainty of umf_fluctuation is the noise of a model taken as right: on the bubbling "
+    "bed with one bubble size (square-root onset) it states about 0.002 m/s while missing U0 by "
+    "0.03 m/s (2.3 to 32 sigmas over 20 seeds, rms 15); with the linear rise, q = 1/2, rms z = 2.5, "
+    "since Bartlett's se(log std) ignores an intermittent signal's excess kurtosis). Seed 0: "
+    "0.599 +/- 0.002, 15 sigmas. Strict: an uncertainty that includes the rise's shape and the "
+    "signal's kurtosis shows up as XPASS."))
+def test_fluctuation_uncertainty_covers_a_bubbling_onset():
+    fluct = umf_from_series(bubbling_cases(0.0, seed=0), start_up=START_UP)["fluctuation"]
+    assert abs(fluct["u_mf"] - U0) < 3.0 * fluct["uncertainty"]
+
+
+# The committed dry study's bed void fraction below u_mf: mean summary.bed_void_fraction of its
+# fixed-bed cases, 0.2 to 0.7 m/s (studies/umf-dry/results.parquet; README: 0.4407).
+STUDY_EPS_MF = 0.4407
+
+
+def test_fluctuation_onset_of_the_simulated_dry_bed_is_ergun():
+    # The simulated thesis bed (studies/umf-dry: 9 velocities, window t >= 0.15 s, 201 samples each):
+    # the hinge must find the step between 0.70 m/s (std 0.03 Pa, a fixed bed) and 0.75 m/s (5 Pa),
+    # and agree with Ergun's u_mf at the bed's measured void fraction, 0.715 m/s, within 5.5 %: the
+    # simulated fixed bed's pressure drop is 1.7-2.0 % below Ergun's (so the bed balances its weight
+    # 2 % higher in u, README), and the step is resolved to half the 0.05 m/s spacing (3.5 %).
+    # Measured: 0.744 +/- 0.013 (3.9 % above Ergun).
+    table = pd.read_csv(Path(__file__).parent / "data" / "umf_dry_pressure_drop.csv", comment="#")
+    result = umf_from_series(table, start_up=0.15)
+    fluct = result["fluctuation"]
+    assert fluct["status"] == "located"
+    assert 0.70 < fluct["u_mf"] <= 0.75
+    ergun = numbers.u_mf_ergun(5e-4, 2600.0, 1.23, 1.8e-5, STUDY_EPS_MF)  # Table 4.1 glass in air
+    assert ergun == pytest.approx(0.715, abs=1e-3)
+    assert fluct["u_mf"] == pytest.approx(ergun, rel=0.055)
 
 
 def test_fluctuation_exact_hinge_unweighted():
