@@ -62,10 +62,7 @@ KNOWN_CYCLES = {
     # __version__ from the package, which imports the engine: issue 16 item 1 (the engine package).
     frozenset({"fluidsweep", "fluidsweep.engine", "fluidsweep.parallel.simulation"}): "engine circle",
 }
-KNOWN_UPWARD = {
-    # the report's study-level tables, which move into analysis (issue 16 item 3)
-    ("fluidsweep.analysis.report", "fluidsweep.sweep.derived"): "report tables",
-}
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 
 
 def modules(root: Path) -> dict[str, Path]:
