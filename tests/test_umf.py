@@ -49,13 +49,15 @@ def bed_series(u, rng, u0=U0):
     return t, W + S0 * rng.standard_normal(t.size) + fluct + transient
 
 
-def bed_cases(velocities, seed, u0=U0):
+def series_cases(series, velocities, seed):
+    """One run per velocity, {velocity, t, pressure_drop_pa}, from `series(u, rng)`, one rng."""
     rng = np.random.default_rng(seed)
-    cases = []
-    for u in velocities:
-        t, dp = bed_series(u, rng, u0)
-        cases.append({"velocity": u, "t": t, "pressure_drop_pa": dp})
-    return cases
+    runs = [(u, *series(u, rng)) for u in velocities]
+    return [{"velocity": u, "t": t, "pressure_drop_pa": dp} for u, t, dp in runs]
+
+
+def bed_cases(velocities, seed, u0=U0):
+    return series_cases(lambda u, rng: bed_series(u, rng, u0), velocities, seed)
 
 
 def test_stats_window_and_bartlett_error():
@@ -109,12 +111,7 @@ def bubbling_series(u, rng, size_exponent, rate=400.0, amplitude=60.0, tau=0.02)
 
 
 def bubbling_cases(size_exponent, seed):
-    rng = np.random.default_rng(seed)
-    cases = []
-    for u in VELOCITIES:
-        t, dp = bubbling_series(u, rng, size_exponent)
-        cases.append({"velocity": u, "t": t, "pressure_drop_pa": dp})
-    return cases
+    return series_cases(lambda u, rng: bubbling_series(u, rng, size_exponent), VELOCITIES, seed)
 
 
 @pytest.mark.parametrize("size_exponent", [0.0, 0.5, 1.0])
