@@ -180,6 +180,12 @@ def test_every_module_has_a_layer():
     assert not unplaced, f"modules in no layer: {unplaced}; add them (or their package) to LAYERS"
 
 
+def test_the_leaves_import_nothing_of_the_package():
+    graph = import_graph()
+    leaves = {m: sorted(graph[m]) for m in graph if layer(m) == 0}
+    assert leaves and not any(leaves.values()), leaves
+
+
 def test_no_import_cycles():
     bad, _ = problems()
     assert not bad, "import cycles:\n" + "\n".join(bad)
