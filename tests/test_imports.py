@@ -1,5 +1,6 @@
 """The package's import graph, read from the source (ast, imports inside functions included): it has
-no cycles, and no module imports a module of a higher layer.
+no cycles, and no module imports a module of a higher layer. And every exception class of the
+package is defined in the leaf fluidsweep/errors.py.
 
 The layers, lowest first; a module may import its own layer and the layers below:
 
@@ -30,6 +31,8 @@ made by name at run time (importlib) are not seen; the CLI's, at the top, cannot
 from __future__ import annotations
 
 import ast
+import builtins
+import functools
 import shutil
 from pathlib import Path
 
@@ -63,6 +66,9 @@ KNOWN_CYCLES = {
     frozenset({"fluidsweep", "fluidsweep.engine", "fluidsweep.parallel.simulation"}): "engine circle",
 }
 KNOWN_UPWARD: dict[tuple[str, str], str] = {}
+# Exception classes still defined where they are raised, beside their copy in errors.py, until their
+# modules import them from there (issue 16 item 4): two classes of one name would not catch each other.
+KNOWN_OUTSIDE_ERRORS = {"RunFailed", "DecompositionError", "LauncherError", "GasNotConverged", "GasDiverged"}
 
 
 def modules(root: Path) -> dict[str, Path]:
@@ -76,6 +82,7 @@ def modules(root: Path) -> dict[str, Path]:
     return out
 
 
+@functools.cache
 def import_graph(root: Path = ROOT) -> dict[str, dict[str, str]]:
     """module -> {imported module of the package: "file:line" of its first import}."""
     files = modules(root)
@@ -161,6 +168,26 @@ def layer(module: str) -> int | None:
     return max(named)[1] if named else None
 
 
+@functools.cache
+def exception_classes(root: Path = ROOT) -> dict[str, list[str]]:
+    """Exception class name -> the modules that define a class of that name."""
+    classes = [
+        (node.name, {b.id if isinstance(b, ast.Name) else getattr(b, "attr", "") for b in node.bases}, name)
+        for name, path in modules(root).items()
+        for node in ast.walk(ast.parse(path.read_text(), str(path)))
+        if isinstance(node, ast.ClassDef)
+    ]
+    bases = {n for n, v in vars(builtins).items() if isinstance(v, type) and issubclass(v, BaseException)}
+    found: dict[str, list[str]] = {}
+    while True:  # until no class derives from one found so far
+        new = [(c, m) for c, b, m in classes if b & bases and m not in found.get(c, [])]
+        if not new:
+            return found
+        for c, m in new:
+            found.setdefault(c, []).append(m)
+            bases.add(c)
+
+
 def problems(root: Path = ROOT) -> tuple[list[str], list[str]]:
     """(cycles, upward imports) of the package under `root`, as messages, less the known ones."""
     graph = import_graph(root)
@@ -198,25 +225,37 @@ def test_no_import_from_a_lower_layer_to_a_higher_one():
     )
 
 
+def test_every_exception_class_is_defined_in_errors_py():
+    outside = {c: m for c, m in exception_classes().items() if m != [f"{PACKAGE}.errors"]}
+    assert set(outside) <= KNOWN_OUTSIDE_ERRORS, f"define these in {PACKAGE}/errors.py: {outside}"
+
+
 @pytest.mark.parametrize(
-    "known", [*KNOWN_CYCLES, *KNOWN_UPWARD], ids=[*KNOWN_CYCLES.values(), *KNOWN_UPWARD.values()]
+    "known",
+    [*KNOWN_CYCLES, *KNOWN_UPWARD, *sorted(KNOWN_OUTSIDE_ERRORS)],
+    ids=[*KNOWN_CYCLES.values(), *KNOWN_UPWARD.values(), *sorted(KNOWN_OUTSIDE_ERRORS)],
 )
-@pytest.mark.xfail(strict=True, reason="a known cycle or upward import, being removed (issue 16)")
+@pytest.mark.xfail(strict=True, reason="a known cycle, upward import or exception class, being removed")
 def test_known_exception_is_gone(known):
     """Fails while the exception is there; once it is gone this passes and, as a strict xfail, fails:
-    remove its entry from KNOWN_CYCLES or KNOWN_UPWARD."""
+    remove its entry from KNOWN_CYCLES, KNOWN_UPWARD or KNOWN_OUTSIDE_ERRORS."""
     graph = import_graph()
     if isinstance(known, frozenset):
         assert known not in cycles(graph)
-    else:
+    elif isinstance(known, tuple):
         assert known[1] not in graph[known[0]]
+    else:
+        assert exception_classes()[known] == [f"{PACKAGE}.errors"]
 
 
-def test_the_check_finds_an_injected_cycle_and_upward_import(tmp_path):
-    """On a copy of the package in which the leaf errors.py imports the scene: both are reported."""
+def test_the_checks_find_an_injected_cycle_upward_import_and_exception(tmp_path):
+    """On a copy of the package in which the leaf errors.py imports the scene, and the scene defines
+    an exception of its own: all three are reported."""
     shutil.copytree(ROOT / PACKAGE, tmp_path / PACKAGE, ignore=shutil.ignore_patterns("__pycache__"))
-    errors = tmp_path / PACKAGE / "errors.py"
+    errors, scene = tmp_path / PACKAGE / "errors.py", tmp_path / PACKAGE / "scene.py"
     errors.write_text(errors.read_text() + "\n\ndef _late():\n    from fluidsweep.scene import Scene\n")
+    scene.write_text(scene.read_text() + "\n\nclass Stray(SceneError):\n    pass\n")
+    assert exception_classes(tmp_path)["Stray"] == [f"{PACKAGE}.scene"]
     (bad, upward), (bad_before, upward_before) = problems(tmp_path), problems()
     new = [b.split(" (")[0] for b in bad if b not in bad_before]
     assert new == ["fluidsweep.errors -> fluidsweep.scene -> fluidsweep.errors"]
