@@ -15,6 +15,7 @@ cells (about 25 iterations of Python-level work), a DEM step about 1 us per part
 step the gas every 10-50 DEM steps and soften E (numerics.stiffness_scale) where contacts matter.
 """
 
+import importlib
 import math
 
 import h5py
@@ -30,6 +31,8 @@ from fluidsweep.coupling.exchange import particle_gas_forces, sample
 from fluidsweep.engine import Simulation
 from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint
 from fluidsweep.physics.drag import particle_drag_coefficient
+
+RUN_MODULE = importlib.import_module("fluidsweep.engine.run")  # `run` the function hides it
 
 R, D = 5e-4, 1e-3  # particle radius and diameter, m
 RHO_S, RHO_G, MU_G, G = 2600.0, 1.23, 1.8e-5, 9.81
@@ -127,29 +130,56 @@ def test_fixed_bed_drag_is_eps_times_ergun(fixed_bed):
     pressure drop over the bed: model A gives the gas eps dp/dy = -F_d, so the drag per volume is
     eps |dp/dy| = eps Ergun, and the other (1 - eps) of the pressure drop reaches the particles as
     the pressure-gradient force. This is the drag law at the interpolated eps and slip U/eps through
-    the engine's fields. The no-slip side walls slow the wall cells' gas by the shear share
-    2 mu eps / (beta dx^2) = 1e-3 of the drag there: tolerance 0.5 %."""
+    the engine's fields. The no-slip side walls slow the wall cells' gas by 5e-4 of U/eps and speed
+    up the middle column to carry the same flux: the linear (viscous) part of the drag sums to the
+    plug-flow value exactly (the particles sample each row of faces with equal weights per column),
+    the quadratic part departs by its share times (5e-4)^2, 1e-7 (measured 1.4e-8 to 4.6e-8):
+    tolerance 1e-6."""
     u_in, sim = fixed_bed
     g = sim.gas.grid
     drag = gas_forces(sim, pressure=False)[:, 1].sum()
     expected = SQUARE_EPS * ergun(SQUARE_EPS, u_in) * g.height * g.width * g.depth
-    assert drag / expected == pytest.approx(1.0, abs=0.005)
+    assert drag / expected == pytest.approx(1.0, abs=1e-6)
     assert u_in < u_mf(SQUARE_EPS)  # a glass bed of this void fraction would stay packed
 
 
-def test_fixed_bed_pressure_drop_is_ergun(fixed_bed):
-    """The engine's bed pressure drop per bed length is Ergun's gradient at the bed's void fraction.
+def wall_shear_share(u_in, sim):
+    """The side walls' shear as a share of Ergun's gradient, predicted: the gas's momentum balance
+    over the width, eps W dp/dy = F_d + 2 eps tau_w (the gas's viscous term carries eps,
+    fluidsweep/gas/solver.py), with the stress of plug flow U/eps on a no-slip wall half a cell away,
+    tau_w = mu_g (U/eps) / (dx/2), raises the gradient by 4 mu_g U / (eps dx W)."""
+    g = sim.gas.grid
+    return 4.0 * MU_G * u_in / (SQUARE_EPS * g.dx * g.width) / ergun(SQUARE_EPS, u_in)
 
-    Geometry exact (frozen_column), Ergun is the drag law the coupling uses below eps = 0.8, and the
-    gas is steady: the residual is the wall shear (0.1 %), so 3 % (the issue's tolerance) holds
-    with a wide margin. The particles must also feel the whole pressure drop: the sum of drag and
-    pressure-gradient forces equals A dP (model A's mixture balance), to 1 %."""
+
+def test_fixed_bed_pressure_drop_is_ergun(fixed_bed):
+    """The engine's bed pressure drop is Ergun's (1952) gradient at the lattice's void fraction over
+    the bed length, raised by the side walls' shear, to 5e-5.
+
+    Geometry exact (frozen_column): no free surface, no wall-packing effect, every cell at the
+    lattice's eps, no gas head (g = 0). Against Ergun alone the drop is 7.1e-4, 5.6e-4 and 4.3e-4
+    high at U = 0.1, 0.3, 0.6 m/s; `wall_shear_share` predicts 7.10e-4, 5.61e-4, 4.27e-4, and
+    what remains (1.2e-7 to 2.3e-7 measured) is second order: the wall cells' velocity deficit (5e-4
+    of U/eps) times the wall share, plus the gas tolerance (1e-10). Tolerance 5e-5: 100 times that,
+    a tenth of the wall term, so a wall shear missing, doubled or without its eps (2.1 times) fails,
+    as does any change of Ergun's constants above 1e-4 (1.8 instead of 1.75 moves the drop at
+    0.6 m/s by 1.4 %).
+    The earlier 3 % (issue 4's) was the tolerance of a settled bed, whose measured void fraction is
+    not what its gas sees (studies/umf-dry: 1.7-2.0 % below Ergun at the interior eps, 0.441; the
+    gas's cells by the side walls hold eps 0.47-0.48 and carry 1.15-1.25 U, and Ergun over the gas's
+    own void fraction field, columns in parallel, is within 0.8 % of that study's drop).
+
+    The particles feel the whole drop but the walls' share: the pressure-gradient force carries
+    (1 - eps) of the wall-raised gradient, the drag (by its law, at the slip U/eps) none of it, so
+    drag plus pressure-gradient force is A dP (1 - eps w), w the wall share, to 5e-5 (measured 1.2e-7
+    to 3.4e-7)."""
     u_in, sim = fixed_bed
     g = sim.gas.grid
+    wall = wall_shear_share(u_in, sim)
     dp = sim.gas.pressure_drop()
-    assert dp / (ergun(SQUARE_EPS, u_in) * g.height) == pytest.approx(1.0, abs=0.03)
+    assert dp / (ergun(SQUARE_EPS, u_in) * g.height * (1.0 + wall)) == pytest.approx(1.0, abs=5e-5)
     total = gas_forces(sim)[:, 1].sum()
-    assert total / (dp * g.width * g.depth) == pytest.approx(1.0, abs=0.01)
+    assert total / (dp * g.width * g.depth * (1.0 - SQUARE_EPS * wall)) == pytest.approx(1.0, abs=5e-5)
 
 
 # ----- 2. fluidised bed: pressure drop against weight ---------------------------------------------
@@ -439,7 +469,7 @@ def interrupt_after(monkeypatch, step):
         if self.state.step > step:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(engine, "MAX_CHUNK", 100)
+    monkeypatch.setattr(RUN_MODULE, "MAX_CHUNK", 100)
     monkeypatch.setattr(Simulation, "advance", advance)
 
 
