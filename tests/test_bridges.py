@@ -272,7 +272,7 @@ def test_capillary_force_with_contact_angle_matches_young_laplace(theta):
 def test_rupture_distance(v_hat, theta):
     # Against the stability limit of the exact meniscus (the reference itself within 0.5 % of
     # Willett et al. 2000 at theta = 0). Mikami's fit (eq 2-17) ruptures 5.6-7.4 % short of it at
-    # theta = 0 (as it does of Lian's (1 + theta/2) V^(1/3), from which it differs by 0.6-7 %) and
+    # theta = 0 (and differs from Lian's (1 + theta/2) V^(1/3) by 0.7-6.9 %) and
     # within 1 % at theta = 0.3-0.5. Tolerance 8 %: the fit's own error, no more.
     h_exact, _ = young_laplace_rupture(v_hat, theta)
     assert rupture_distance(R, v_hat, theta) / R == pytest.approx(h_exact, rel=0.08)
@@ -314,7 +314,7 @@ def thin_film_squeeze(eps):
     dp/dr = -6 mu v r / g^3, and with p = 0 at the equator F = int 2 pi r p dr = 6 pi mu v int r^3 / g^3 dr.
     For the parabolic gap the integral is R / (4 eps): Reynolds' 6 pi mu (R/2)^2 v / h, the leading term
     of the exact Stokes solution (Jeffrey & Onishi 1984, J. Fluid Mech. 139, 261; Kim & Karrila 1991,
-    ch. 9: the reduced radius R1 R2 / (R1 + R2) = R/2).
+    Microhydrodynamics: the reduced radius R1 R2 / (R1 + R2) = R/2).
     """
     def integrand(x):
         g = eps + 2.0 * (1.0 - math.sqrt(1.0 - x * x))
