@@ -150,9 +150,9 @@ STUDY_EPS_MF = 0.4407
 def test_fluctuation_onset_of_the_simulated_dry_bed_is_ergun():
     # The simulated thesis bed (studies/umf-dry: 9 velocities, window t >= 0.15 s, 201 samples each):
     # the hinge must find the step between 0.70 m/s (std 0.03 Pa, a fixed bed) and 0.75 m/s (5 Pa),
-    # and agree with Ergun's u_mf at the bed's measured void fraction, 0.715 m/s, within 5.5 %: the
-    # simulated fixed bed's pressure drop is 1.7-2.0 % below Ergun's (so the bed balances its weight
-    # 2 % higher in u, README), and the step is resolved to half the 0.05 m/s spacing (3.5 %).
+    # and agree with Ergun's u_mf at the bed's measured void fraction, 0.715 m/s, within 5 %: the
+    # simulated fixed bed's pressure drop is 1.7-2.0 % below Ergun's, so it balances the weight at
+    # 0.722 m/s (README), 1 % later, and the step is resolved to half the 0.05 m/s spacing (3.5 %).
     # Measured: 0.744 +/- 0.013 (3.9 % above Ergun).
     table = pd.read_csv(Path(__file__).parent / "data" / "umf_dry_pressure_drop.csv", comment="#")
     result = umf_from_series(table, start_up=0.15)
@@ -161,7 +161,7 @@ def test_fluctuation_onset_of_the_simulated_dry_bed_is_ergun():
     assert 0.70 < fluct["u_mf"] <= 0.75
     ergun = numbers.u_mf_ergun(5e-4, 2600.0, 1.23, 1.8e-5, STUDY_EPS_MF)  # Table 4.1 glass in air
     assert ergun == pytest.approx(0.715, abs=1e-3)
-    assert fluct["u_mf"] == pytest.approx(ergun, rel=0.055)
+    assert fluct["u_mf"] == pytest.approx(ergun, rel=0.05)
 
 
 def test_fluctuation_exact_hinge_unweighted():
