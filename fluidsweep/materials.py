@@ -10,8 +10,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numpy as np
-
+from fluidsweep.dem.records import BridgeParams, ContactParams
 from fluidsweep.physics import bridges
 
 
@@ -136,11 +135,12 @@ class Material:
         e, nu, g = self.youngs_modulus, self.poisson_ratio, self.shear_modulus
         return effective_youngs(e, nu, e, nu), effective_shear(g, nu, g, nu)
 
-    def contact_params(self) -> np.ndarray:
-        """The parameter vector of the contact kernels: E*, G*, c_n, c_t, mu."""
+    def contact_params(self) -> ContactParams:
+        """The contact kernels' record: E*, G*, c_n, c_t, mu."""
         e_star, g_star = self.pair_constants()
         c_t = self.damping_c if self.tangential_damping else 0.0
-        return np.array([e_star, g_star, self.damping_c, c_t, self.friction])
+        return ContactParams(float(e_star), float(g_star), float(self.damping_c), float(c_t),
+                             float(self.friction))
 
     def time_step_bounds(self, speed: float) -> dict[str, float]:
         """The stability bounds on dt: Rayleigh time and Hertz contact time at `speed`."""
@@ -156,7 +156,7 @@ class Material:
 
 @dataclass(frozen=True)
 class Liquid:
-    """The liquid of the pendular bridges (PHYSICS.md 5); None for a dry scene."""
+    """The liquid of the pendular bridges (PHYSICS.md 5), of a scene whose effects have "bridges"."""
 
     surface_tension: float
     viscosity: float
@@ -168,10 +168,8 @@ class Liquid:
     contact_lubrication: float = 1.0
 
     @classmethod
-    def from_scene(cls, scene) -> Liquid | None:
+    def from_scene(cls, scene) -> Liquid:
         q = scene["liquid"]
-        if q["surface_tension"] <= 0.0:
-            return None
         factor = bridges.contact_lubrication_factor(q["contact_lubrication"],
                                                     scene["numerics"]["stiffness_scale"])
         return cls(q["surface_tension"], q["viscosity"], q["bridge_volume"], q["contact_angle"],
@@ -181,13 +179,14 @@ class Liquid:
         """h_c (eq 2-17) of a bridge between two spheres of this radius."""
         return float(bridges.rupture_distance(radius, self.bridge_volume, self.contact_angle))
 
-    def bridge_params(self) -> np.ndarray:
-        """The parameter vector of the wet pair kernel: gamma, mu_l, S_o, h_c / R, the Mikami
-        coefficients A, B, C (computed once here rather than per pair and step), and the factor on
-        the lubrication while the particles overlap (`contact_lubrication`)."""
+    def bridge_params(self) -> BridgeParams:
+        """The wet pair kernel's record: gamma, mu_l, S_o, h_c / R, the Mikami coefficients A, B, C
+        (computed once here rather than per pair and step), and the factor on the lubrication while
+        the particles overlap (`contact_lubrication`)."""
         a, b, c = bridges.mikami_coefficients(self.bridge_volume, self.contact_angle)
-        return np.array([self.surface_tension, self.viscosity, self.min_separation,
-                         self.rupture_distance(1.0), a, b, c, self.contact_lubrication])
+        return BridgeParams(float(self.surface_tension), float(self.viscosity), float(self.min_separation),
+                            self.rupture_distance(1.0), float(a), float(b), float(c),
+                            float(self.contact_lubrication))
 
     def lubrication_time_step(self, material: Material) -> float:
         """2 m* / (3 c_n(S_o)) for particles of `material`: the stability limit of the normal

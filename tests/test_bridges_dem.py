@@ -11,6 +11,7 @@ the force along n on sphere 0 (positive: repulsive) is -f[0, 0] = f[1, 0], and m
 The laws are written out again from PHYSICS.md 3 and 5 (class Laws), not taken from fluidsweep.physics.
 """
 
+import importlib
 import json
 import math
 
@@ -19,11 +20,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import fluidsweep.engine as engine
 from fluidsweep import Scene, SceneError, run
 from fluidsweep.engine import Simulation
 from fluidsweep.io.checkpoint import read_checkpoint
 from fluidsweep.materials import damping_from_restitution
+
+RUN_MODULE = importlib.import_module("fluidsweep.engine.run")  # `run` the function hides it
 
 R = 5.0e-4
 MID = 0.005  # centre of the 10 mm box
@@ -354,7 +356,7 @@ def interrupt_after(monkeypatch, step):
         if self.state.step > step:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(engine, "MAX_CHUNK", 300)
+    monkeypatch.setattr(RUN_MODULE, "MAX_CHUNK", 300)
     monkeypatch.setattr(Simulation, "advance", advance)
 
 

@@ -1,14 +1,16 @@
 """The `fluidsweep` command: exit codes 0 / 1 / 2 / 130, messages without tracebacks, progress lines."""
 
+import importlib
 import json
 import subprocess
 import sys
 
 import pytest
 
-import fluidsweep.engine as engine
 from fluidsweep.cli import BENCHES, VERIFIES, main
 from fluidsweep.engine import Simulation
+
+RUN_MODULE = importlib.import_module("fluidsweep.engine.run")  # `run` the function hides it
 
 TINY = ["--set", "run.settle_time=0.002", "--set", "run.duration=0.002", "--set", "run.output_interval=0.001"]
 SOFT = ["--set", "numerics.stiffness_scale=1e-9", "--set", "run.settle_time=0.1"]  # sinks > 10 %
@@ -123,7 +125,7 @@ def test_interrupt_exits_130_and_resume_finishes(tmp_path, capsys, monkeypatch):
             raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
-        m.setattr(engine, "MAX_CHUNK", 300)
+        m.setattr(RUN_MODULE, "MAX_CHUNK", 300)
         m.setattr(Simulation, "advance", advance)
         code, stdout, stderr = run_cli(capsys, "run", "test-bed", "--out", str(out), "--quiet", *TINY)
     assert code == 130 and "interrupted" in stderr and stdout == ""

@@ -55,7 +55,8 @@ def test_scene_key_default_and_choices():
     assert contact_lubrication_factor("floored", 1e-3) == 1.0
     assert contact_lubrication_factor("off", 1e-3) == 0.0
     assert contact_lubrication_factor("scaled", 1e-3) == pytest.approx(1e-3**0.4, rel=1e-15)
-    assert Liquid.from_scene(scene("scaled", 1e-3)).bridge_params()[7] == pytest.approx(10 ** -1.2)
+    factor = Liquid.from_scene(scene("scaled", 1e-3)).bridge_params().contact_lubrication
+    assert factor == pytest.approx(10 ** -1.2)
 
 
 @pytest.mark.parametrize("mode, factor", [("off", 0.0), ("floored", 1.0), ("scaled", 1e-3**0.4)])

@@ -60,15 +60,11 @@ LAYERS = (
 # Cycles (as the set of modules they join) and upward imports that are known and being removed. Each
 # is allowed by name until it is gone; its test in test_known_exception_is_gone then passes, which
 # fails as a strict xfail: delete the entry here.
-KNOWN_CYCLES = {
-    # ParallelSimulation subclasses the engine's Simulation, which run() picks, and the engine takes
-    # __version__ from the package, which imports the engine: issue 16 item 1 (the engine package).
-    frozenset({"fluidsweep", "fluidsweep.engine", "fluidsweep.parallel.simulation"}): "engine circle",
-}
+KNOWN_CYCLES: dict[frozenset[str], str] = {}
 KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 # Exception classes still defined where they are raised, beside their copy in errors.py, until their
 # modules import them from there (issue 16 item 4): two classes of one name would not catch each other.
-KNOWN_OUTSIDE_ERRORS = {"RunFailed", "DecompositionError", "LauncherError", "GasNotConverged", "GasDiverged"}
+KNOWN_OUTSIDE_ERRORS = {"LauncherError", "GasNotConverged", "GasDiverged"}
 
 
 def modules(root: Path) -> dict[str, Path]:

@@ -319,13 +319,14 @@ def test_tangential_springs_survive_rebuilds():
     d = s.x[2] - s.x[1]
     theta = math.atan2(abs(d[0]), d[1])
     alpha = 2 * R_PYR - np.linalg.norm(d)
-    k_t = mindlin_stiffness(still.cp[1], R_PYR / 2, alpha)
+    k_t = mindlin_stiffness(still.contact.g_star, R_PYR / 2, alpha)
     row = [i for i, (a, b) in enumerate(s.pairs.tolist()) if {a, b} == {1, 2}][0]
     f_t = k_t * np.linalg.norm(s.hist[row])
     # at rest after 6000 steps (about 35 periods of the loaded contact, damped by e = 0.5), the statics hold
     # to round-off of the residual motion (measured 5e-11 relative; allowed 1e-6); the spring
     # sticks: F_t / (mu N) = tan(theta / 2) / mu = 0.50 < 1
-    assert hertz_stiffness(still.cp[0], R_PYR / 2) * alpha**1.5 == pytest.approx(0.5 * weight, rel=1e-6)
+    normal = hertz_stiffness(still.contact.e_star, R_PYR / 2) * alpha**1.5
+    assert normal == pytest.approx(0.5 * weight, rel=1e-6)
     assert f_t == pytest.approx(0.5 * weight * math.tan(theta / 2), rel=1e-6)
     assert f_t < 0.6 * 0.5 * weight
     # with and without rebuilds: the same contacts summed in the same order, so the same bits;

@@ -1,9 +1,13 @@
 """The run directory (DESIGN.md "Run directory"), resume, atomicity and failure detection."""
 
+import importlib
 import json
 import math
+import os
 import re
 import shutil
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 
 import h5py
@@ -18,6 +22,8 @@ from fluidsweep.engine import Simulation, choose_time_step, initial_state
 from fluidsweep.io.checkpoint import read_checkpoint
 from fluidsweep.io.snapshots import SnapshotWriter
 from fluidsweep.materials import Material
+
+RUN_MODULE = importlib.import_module("fluidsweep.engine.run")  # `run` the function hides it
 
 # test-bed (60 spheres, soft): 4 ms of pour and 4 ms of run, an output every 2 ms: five outputs.
 TINY = {"run.settle_time": 0.004, "run.duration": 0.004, "run.output_interval": 0.002}
@@ -263,7 +269,7 @@ def interrupt_after(monkeypatch, step, seen):
             seen["step"] = self.state.step
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(engine, "MAX_CHUNK", 300)
+    monkeypatch.setattr(RUN_MODULE, "MAX_CHUNK", 300)
     monkeypatch.setattr(Simulation, "advance", advance)
 
 
@@ -387,3 +393,64 @@ def test_leaving_the_box_fails():
         sim.advance(100)
     message = str(info.value)
     assert "left the box" in message and "particle 7" in message and "at step 11" in message
+
+
+# ----- the step time excludes the JIT -----------------------------------------------------------
+
+COLD_RUN = """
+import json, sys, time
+from numba.core import event
+from fluidsweep import Scene, run
+from fluidsweep.engine import Simulation
+
+compiles, timed = [], []
+
+class Compiles(event.Listener):
+    def on_start(self, ev):
+        compiles.append(time.perf_counter())
+
+    def on_end(self, ev):
+        pass
+
+plain_init, plain_advance, made = Simulation.__init__, Simulation.advance, []
+
+def init(self, *args):
+    made.append(self)  # the run's stepper first, then the warm-up's scratch
+    plain_init(self, *args)
+
+def advance(self, nsteps):
+    t0 = time.perf_counter()
+    try:
+        plain_advance(self, nsteps)
+    finally:
+        if self is made[0]:
+            timed.append((t0, time.perf_counter()))
+
+Simulation.__init__, Simulation.advance = init, advance
+scene = Scene.from_toml("test-bed", json.loads(sys.argv[2]))
+with event.install_listener("numba:compile", Compiles()):
+    summary = run(scene, sys.argv[1], quiet=True).summary
+inside = [t for t in compiles if any(a <= t <= b for a, b in timed)]
+print(json.dumps({"compiles": len(compiles), "inside": len(inside), "summary": summary}))
+"""
+
+
+def test_step_time_excludes_compilation_with_a_cold_cache(tmp_path):
+    """With an empty numba cache (a fresh NUMBA_CACHE_DIR, in a new process) a run that settles dry,
+    then starts the gas and adds the liquid, compiles every kernel before the timed steps: none of
+    numba's compilations starts inside a timed `advance`, so step_time_s and particle_steps_per_s
+    are the steps' alone. Without the warm-up the first advance compiles the step and the gas
+    start compiles the gas."""
+    overrides = {**TINY, "gas.inlet_velocity": 0.3, "gas.cells": [4, 8], "liquid.surface_tension": 0.01,
+                 "liquid.added_at": "gas"}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    proc = subprocess.run([sys.executable, "-c", COLD_RUN, str(tmp_path / "run"), json.dumps(overrides)],
+                          capture_output=True, text=True, env=env, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    out = json.loads(proc.stdout.splitlines()[-1])
+    s = out["summary"]
+    assert s["status"] == "ok" and s["effects"] == ["dem", "bridges", "gas"]
+    assert out["compiles"] > 10  # the cache was cold
+    assert out["inside"] == 0
+    assert s["particle_steps_per_s"] == s["n_particles"] * s["steps"] / s["step_time_s"]
+    assert s["warm_up_time_s"] > 0

@@ -91,15 +91,13 @@ def prepare(out: Path, n: int, velocity: float, quick: bool) -> Path:
 
 def bed_slabs(bed: Path) -> int:
     """Slabs of at least the ghost range that fit across the bed's height (its densest 99 %)."""
-    from fluidsweep.engine import Simulation
+    from fluidsweep.engine import Setup
     from fluidsweep.io.checkpoint import read_checkpoint
     from fluidsweep.scene import Scene
 
     scene = Scene.from_toml(bed / "scene.toml")
     state, _ = read_checkpoint(bed / "checkpoint.h5")
-    sim = Simulation.__new__(Simulation)
-    sim._configure(scene, state, None)
-    ghost_range = 2.0 * float(state.radius.max()) + sim.reach
+    ghost_range = 2.0 * float(state.radius.max()) + Setup(scene, state).stepping.reach
     return max(1, int(np.quantile(state.x[:, 1], 0.99) // ghost_range))
 
 
@@ -127,14 +125,14 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
         sim = Simulation(scene, state, gas)
     gas_seconds = [0.0, 0.0]  # in gas steps; in their global pressure solves (repeated on every rank)
     if sim.gas is not None:
-        plain_step = sim._gas_step
+        plain_step = sim.gas_step
 
         def timed_step():
             t = time.perf_counter()
             plain_step()
             gas_seconds[0] += time.perf_counter() - t
 
-        sim._gas_step = timed_step
+        sim.gas_step = timed_step
         from fluidsweep.gas.linear import PressureSolver
 
         plain_solve = PressureSolver.solve

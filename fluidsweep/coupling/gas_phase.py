@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from fluidsweep.coupling.exchange import drag_state, gas_coefficients, particle_fields, void_fraction
+from fluidsweep.dem.records import GasCoupling
 from fluidsweep.gas import GasProperties, GasState, Grid, SimpleControls, pressure_drop, step
 from fluidsweep.physics.drag import DRAG_LAWS, particle_drag_coefficient
 
@@ -72,7 +73,7 @@ class GasPhase:
         self.dt = self.substeps * dem_dt
         self.law = DRAG_LAWS.index(g["drag"])
         self.floor = g["void_fraction_floor"]
-        self.params = np.array([self.grid.dx, self.grid.dy, g["density"], g["viscosity"], self.law])
+        self.coupling = GasCoupling(self.grid.dx, self.grid.dy, g["density"], g["viscosity"], self.law)
         self.state: GasState | None = None  # None until the gas starts
         self.floor_hits = 0  # cells clipped at the floor, summed over gas steps
         self.not_converged = 0  # gas steps whose SIMPLE stopped at its iteration cap
@@ -86,8 +87,6 @@ class GasPhase:
                 f"gas cells are {cell / diameter:.2g} particle diameters wide, below the usual "
                 f"{MIN_CELL_DIAMETERS:g}: the void fraction swings with single particles; "
                 "use fewer gas.cells for a smoother coupling")
-
-    NO_DRAG = np.zeros((0, 5))  # the drag state of steps without gas (the kernels skip it)
 
     @property
     def active(self) -> bool:
@@ -122,8 +121,7 @@ class GasPhase:
 
     def drag_state(self, x, v, radius) -> np.ndarray:
         """(K, u_x, dp/dx, u_y, dp/dy) of each particle from the current fields."""
-        return drag_state(x, v, radius, *self.fields, self.grid.dx, self.grid.dy, self.props.density,
-                          self.props.viscosity, self.law)
+        return drag_state(x, v, radius, *self.fields, *self.coupling)
 
     def _refresh(self) -> None:
         s = self.state

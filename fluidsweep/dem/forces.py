@@ -7,9 +7,9 @@ tangential spring xi (pair history) belongs to a, and the force on a is F_n n + 
 opposite. The torque on either body is -R n x F_t with its own R (a sphere sliding on a floor comes
 to pure rolling at 5/7 v0: tests/test_verification.py).
 
-The contact-parameter vector is `Material.contact_params()`: E*, G*, c_n, c_t, mu. A dry scene
-runs `pair_forces`, which has no bridge branch and no bridge column in its history; a wet one runs
-`pair_forces_wet`.
+The parameters are the records of `fluidsweep.dem.records`: `ContactParams` (E*, G*, c_n, c_t, mu)
+and, in a wet scene, `BridgeParams`. A dry scene runs `pair_forces`, which has no bridge branch and
+no bridge column in its history; a wet one runs `pair_forces_wet`.
 """
 
 import math
@@ -36,7 +36,7 @@ WALL_NAMES = ("x0", "x1", "y0", "y1", "z0", "z1")
 
 
 @njit(cache=True)
-def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, cp):
+def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, contact):
     """Force on body a of one contact; updates its tangential spring hist[row, 0:3] in place.
 
     Returns (fx, fy, fz, ftx, fty, ftz): total force and its tangential part.
@@ -47,7 +47,7 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, cp
     oblique sliding impact misses the Coulomb impulse mu (1 + e) v_n by 7 % at e = 0.5
     (tests/test_verification.py::test_oblique_impact_gross_sliding).
     """
-    e_star, g_star, c_n, c_t, mu = cp[0], cp[1], cp[2], cp[3], cp[4]
+    e_star, g_star, c_n, c_t, mu = contact
     vn = vcx * nx + vcy * ny + vcz * nz
     vtx = vcx - vn * nx
     vty = vcy - vn * ny
@@ -124,7 +124,7 @@ def _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz):
 
 
 @njit(cache=True)
-def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt, n_own):
+def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, contact, dt, n_own):
     """Add the contact forces of every pair in the list to f and tq (the dry kernel).
 
     Pairs out of contact have their spring reset. A pair is counted (contacts, worst overlap) only
@@ -161,7 +161,7 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt, n_own):
         r_star = ra * rb / sum_r
         m_star = mass[a] * mass[b] / (mass[a] + mass[b])
         fx, fy, fz, ftx, fty, ftz = _contact(
-            nx, ny, nz, alpha, vcx, vcy, vcz, hist, p, r_star, m_star, dt, cp
+            nx, ny, nz, alpha, vcx, vcy, vcz, hist, p, r_star, m_star, dt, contact
         )
         _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz)
         if a >= n_own:
@@ -175,7 +175,7 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt, n_own):
 
 
 @njit(cache=True)
-def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own):
+def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, dt, n_own):
     """Contact plus liquid-bridge forces of every pair (PHYSICS.md 5); hist[p, 3] = 1 marks a bridge.
 
     A bridge forms when the pair touches (separation h <= 0), never with a wall, and lasts while
@@ -183,21 +183,21 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own
     rupture the pair is dry until it touches again. While it lasts it adds, along n, the capillary
     pull F_c(h) (eqs 2-15, 2-16) and the normal lubrication -c_n(h) v_n (eq 2-18), and the
     tangential lubrication -c_t(h) v_t (eq 2-19) with its torque, h floored at S_o in both. While
-    the particles overlap (h < 0) both lubrication coefficients are multiplied by bp[7] (scene key
-    liquid.contact_lubrication: 1 "floored", 0 "off", stiffness_scale^0.4 "scaled"); at
-    0 <= h <= S_o they keep the floored value. Where that factor is not 1 the damper jumps at
-    h = 0 (by c_n(S_o) v_n), sampled once per step like the bridge's own switch-on at formation
-    (F_c(0)): a first-order error at each crossing (tests/test_wet_softening.py). The normal damper
-    acts on the pair's velocity at the end of the step (c_n / (1 + c_n dt / 2 m*)): Crank-Nicolson
-    for the pair, so the lubrication loss is second order in dt.
-    bp is `Liquid.bridge_params()`: gamma, mu_l, S_o, h_c / R, A, B, C, contact factor.
+    the particles overlap (h < 0) both lubrication coefficients are multiplied by
+    bridge.contact_lubrication (scene key liquid.contact_lubrication: 1 "floored", 0 "off",
+    stiffness_scale^0.4 "scaled"); at 0 <= h <= S_o they keep the floored value. Where that factor
+    is not 1 the damper jumps at h = 0 (by c_n(S_o) v_n), sampled once per step like the bridge's
+    own switch-on at formation (F_c(0)): a first-order error at each crossing
+    (tests/test_wet_softening.py). The normal damper acts on the pair's velocity at the end of the
+    step (c_n / (1 + c_n dt / 2 m*)): Crank-Nicolson for the pair, so the lubrication loss is second
+    order in dt.
+    `bridge` is `Liquid.bridge_params()`, a `records.BridgeParams`.
 
     The Verlet list must reach R_a + R_b + h_c + skin so that a bridge cannot leave it unseen.
     Counting (contacts, bridges, worst overlap) is as in `pair_forces`, over owned first particles.
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured).
     """
-    gamma, mu_l, s_o, hc_factor, fa, fb, fc = bp[0], bp[1], bp[2], bp[3], bp[4], bp[5], bp[6]
-    in_contact = bp[7]
+    gamma, mu_l, s_o, hc_factor, fa, fb, fc, in_contact = bridge
     worst = 0.0
     who = -1
     contacts = 0
@@ -240,7 +240,7 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own
         if h < 0.0:
             m_star = mass[a] * mass[b] / (mass[a] + mass[b])
             fx, fy, fz, ftx, fty, ftz = _contact(
-                nx, ny, nz, -h, vcx, vcy, vcz, hist, p, ra * rb / sum_r, m_star, dt, cp
+                nx, ny, nz, -h, vcx, vcy, vcz, hist, p, ra * rb / sum_r, m_star, dt, contact
             )
             ratio = -h / (2.0 * min(ra, rb))
             if counted and ratio > worst:
@@ -266,7 +266,7 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own
 
 
 @njit(cache=True)
-def _wall(i, k, alpha, nx, ny, nz, x, v, w, radius, mass, wall_hist, f, tq, cp, dt):
+def _wall(i, k, alpha, nx, ny, nz, x, v, w, radius, mass, wall_hist, f, tq, contact, dt):
     """Add the force of wall k (overlap alpha, inward normal n) on particle i."""
     r = radius[i]
     sx = r * w[i, 0]
@@ -276,7 +276,7 @@ def _wall(i, k, alpha, nx, ny, nz, x, v, w, radius, mass, wall_hist, f, tq, cp, 
     vcy = v[i, 1] + nz * sx - nx * sz
     vcz = v[i, 2] + nx * sy - ny * sx
     fx, fy, fz, ftx, fty, ftz = _contact(
-        nx, ny, nz, alpha, vcx, vcy, vcz, wall_hist, 6 * i + k, r, mass[i], dt, cp
+        nx, ny, nz, alpha, vcx, vcy, vcz, wall_hist, 6 * i + k, r, mass[i], dt, contact
     )
     f[i, 0] += fx
     f[i, 1] += fy
@@ -310,7 +310,7 @@ def wall_candidates(x, radius, walls, lo, hi, skin):
 
 
 @njit(cache=True)
-def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt):
+def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, contact, dt):
     """Add the forces of the plane walls on the candidates of `wall_list` (wall k in WALL_NAMES order).
 
     A wall is a flat body of the particles' material with infinite mass and radius: R* = R, m* = m.
@@ -335,7 +335,7 @@ def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, 
         sign = -1.0 if k & 1 else 1.0
         alpha = r - gap
         _wall(i, k, alpha, sign if axis == 0 else 0.0, sign if axis == 1 else 0.0,
-              sign if axis == 2 else 0.0, x, v, w, radius, mass, wall_hist, f, tq, cp, dt)
+              sign if axis == 2 else 0.0, x, v, w, radius, mass, wall_hist, f, tq, contact, dt)
         ratio = alpha / (2.0 * r)
         if ratio > worst:
             worst = ratio

@@ -5,15 +5,29 @@ particle has moved more than half the skin since the last build, forces at the n
 kick. Forces use the half-step velocities (as LAMMPS/LIGGGHTS nve/sphere do).
 """
 
+import numba
 import numpy as np
 from numba import njit
 
 from fluidsweep.coupling.exchange import frozen_gas_forces
 from fluidsweep.dem.forces import pair_forces, pair_forces_wet, wall_candidates, wall_forces
 from fluidsweep.dem.neighbors import build_pairs, carry_history
+from fluidsweep.dem.records import Lists
 
 # Run status codes returned by `advance`.
 OK, NOT_FINITE, OVERLAP, LEFT_BOX = 0, 1, 2, 3
+
+
+def entry_point(kernel, *args):
+    """The machine code of a numba kernel for the types of `args`, compiled now if need be.
+
+    Calling it skips numba's typing of the arguments on every call, which for NamedTuples runs in
+    Python (some 15 us): for kernels called once a step with arguments of fixed types.
+    """
+    signature = tuple(numba.typeof(a) for a in args)
+    if signature not in kernel.overloads:
+        kernel.compile(signature)
+    return kernel.overloads[signature].entry_point
 
 
 @njit(cache=True)
@@ -54,103 +68,73 @@ def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_bui
 
 
 @njit(cache=True)
-def compute_forces(x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp,
-                   gas, gp, dt, n_own):
-    """Gravity plus contact forces, bridge forces when bp (the bridge parameters) is not empty, and
-    the gas's drag and pressure-gradient forces when gp (dx, dy, rho_g, mu_g, drag law) is not empty,
-    from `gas`, the owned particles' drag state of the last gas step (`exchange.drag_state`).
-    Particles from n_own on are ghosts (copies of another rank's): they take part in pairs, but no
-    wall or gas force is computed for them.
+def compute_forces(p, lists, box, contact, bridge, drag, dt, n_own):
+    """Gravity plus the contact forces on the particles `p` (a `records.Particles`) of the pairs
+    and walls of `lists`; the liquid bridges' forces unless `bridge` is OFF (None); the gas's drag
+    and pressure-gradient forces (eq 2-20) from `drag`, the owned particles' drag state of the last
+    gas step (`exchange.drag_state`), unless it is OFF (None). Both tests are resolved at compile
+    time. Particles from n_own on are ghosts (copies of another rank's): they take part in pairs,
+    but no wall or gas force is computed for them.
 
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured)."""
+    x, v, w, f, tq, radius, mass = p.x, p.v, p.w, p.f, p.tq, p.radius, p.mass
     for i in range(x.shape[0]):
         for k in range(3):
-            f[i, k] = mass[i] * gravity[k]
+            f[i, k] = mass[i] * box.gravity[k]
             tq[i, k] = 0.0
     formed = ruptured = 0
-    if bp.shape[0]:
+    if bridge is not None:
         worst_p, who_p, n_p, formed, ruptured = pair_forces_wet(
-            x, v, w, radius, mass, pairs, hist, f, tq, cp, bp, dt, n_own)
+            x, v, w, radius, mass, lists.pairs, lists.hist, f, tq, contact, bridge, dt, n_own)
     else:
-        worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, cp, dt, n_own)
-    worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cp, dt)
-    if gp.shape[0]:
-        frozen_gas_forces(v[:n_own], radius[:n_own], gas[:n_own], f[:n_own])
+        worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, lists.pairs, lists.hist, f, tq, contact, dt,
+                                          n_own)
+    worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, p.wall_hist, lists.wall_list, box.lo, box.hi, f,
+                                      tq, contact, dt)
+    if drag is not None:
+        frozen_gas_forces(v[:n_own], radius[:n_own], drag[:n_own], f[:n_own])
     if worst_w > worst_p:
         worst_p, who_p = worst_w, who_w
     return worst_p, who_p, n_p + n_w, formed, ruptured
 
 
 @njit(cache=True)
-def advance(
-    x,
-    v,
-    w,
-    f,
-    tq,
-    radius,
-    mass,
-    inv_mass,
-    inv_inertia,
-    ids,
-    n_ids,
-    wall_hist,
-    pairs,
-    hist,
-    wall_list,
-    x_build,
-    walls,
-    lo,
-    hi,
-    gravity,
-    cp,
-    bp,
-    gas,
-    gp,
-    dt,
-    skin,
-    reach,
-    code,
-    nsteps,
-    overlap_limit,
-):
-    """Run up to nsteps velocity-Verlet steps; stops early at the first failure.
+def advance(p, lists, box, stepping, contact, bridge, drag, nsteps):
+    """Run up to nsteps velocity-Verlet steps of the particles `p`; stops early at the first failure.
 
     The pair list holds the pairs closer than R_a + R_b + reach (reach = skin, plus the rupture
     distance in a wet scene) and is rebuilt when a particle has moved more than skin / 2.
-    Returns (pairs, hist, wall_list, steps done, rebuilds, worst overlap ratio, contacts, bridges
-    formed, bridges ruptured, status, particle).
+    Returns (the lists, steps done, rebuilds, worst overlap ratio, contacts, bridges formed, bridges
+    ruptured, status, particle).
     """
+    x, v, w, f, tq, radius, ids = p.x, p.v, p.w, p.f, p.tq, p.radius, p.ids
+    lo, hi, dt, n_ids = box.lo, box.hi, stepping.dt, stepping.n_ids
     half = 0.5 * dt
-    trigger = (0.5 * skin) ** 2
+    trigger = (0.5 * stepping.skin) ** 2
     rebuilds = 0
     worst_run = 0.0
     contacts = formed = ruptured = 0
     for step in range(nsteps):
-        bad, moved2 = kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half, dt, lo, hi, x_build)
+        bad, moved2 = kick_drift(x, v, w, f, tq, p.inv_mass, p.inv_inertia, half, dt, lo, hi, p.x_build)
         if bad >= 0:
             status = NOT_FINITE if not np.isfinite(x[bad]).all() else LEFT_BOX
-            return (pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, formed, ruptured,
-                    status, bad)
+            return lists, step + 1, rebuilds, worst_run, contacts, formed, ruptured, status, bad
         if moved2 > trigger:
-            new_pairs = build_pairs(code, x, radius, ids, n_ids, reach, lo, hi, x.shape[0])
-            hist = carry_history(pairs, hist, new_pairs, ids, n_ids)
-            pairs = new_pairs
-            wall_list = wall_candidates(x, radius, walls, lo, hi, skin)
-            x_build[:] = x
+            pairs = build_pairs(stepping.search, x, radius, ids, n_ids, stepping.reach, lo, hi, x.shape[0])
+            hist = carry_history(lists.pairs, lists.hist, pairs, ids, n_ids)
+            lists = Lists(pairs, hist, wall_candidates(x, radius, box.walls, lo, hi, stepping.skin))
+            p.x_build[:] = x
             rebuilds += 1
-        worst, who, contacts, new, broken = compute_forces(
-            x, v, w, f, tq, radius, mass, wall_hist, pairs, hist, wall_list, lo, hi, gravity, cp, bp, gas, gp,
-            dt, x.shape[0])
+        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, dt,
+                                                           x.shape[0])
         formed += new
         ruptured += broken
-        kick(v, w, f, tq, inv_mass, inv_inertia, half)
+        kick(v, w, f, tq, p.inv_mass, p.inv_inertia, half)
         if worst > worst_run:
             worst_run = worst
-        if worst > overlap_limit:
-            return (pairs, hist, wall_list, step + 1, rebuilds, worst_run, contacts, formed, ruptured,
-                    OVERLAP, who)
-    return (pairs, hist, wall_list, nsteps, rebuilds, worst_run, contacts, formed, ruptured, OK, -1)
+        if worst > stepping.overlap_limit:
+            return lists, step + 1, rebuilds, worst_run, contacts, formed, ruptured, OVERLAP, who
+    return lists, nsteps, rebuilds, worst_run, contacts, formed, ruptured, OK, -1
 
 
 @njit(cache=True)

@@ -23,9 +23,9 @@ import numpy as np
 
 from fluidsweep.coupling.exchange import gas_coefficients, void_fraction
 from fluidsweep.coupling.gas_phase import GasPhase
+from fluidsweep.errors import DecompositionError
 from fluidsweep.gas.grid import GasState
 from fluidsweep.parallel.gas_slabs import GasSlab, SlabLayout
-from fluidsweep.parallel.slabs import DecompositionError
 
 MIN_ROWS = 2  # cell rows per gas slab, at least
 

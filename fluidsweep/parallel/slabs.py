@@ -13,14 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fluidsweep.scene import SceneError
+from fluidsweep.errors import DecompositionError
 
 AXES = {"x": 0, "y": 1}
 MAX_BINS = 4096
-
-
-class DecompositionError(SceneError):
-    """The box (or the gas grid) cannot be cut into that many slabs: bad input, exit status 2."""
 
 
 @dataclass(frozen=True)

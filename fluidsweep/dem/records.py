@@ -1,0 +1,101 @@
+"""The named records the compiled step takes: parameters of each effect and the particle arrays.
+
+numba passes a NamedTuple as a tuple (its fields unpacked into registers and arguments), so a
+record costs what its fields passed one by one cost. Each record has an OFF value, None: an effect
+the scene does not call for is passed as None, which numba types as `none` and prunes at compile
+time (`if bridge is not None:`), so a dry step is compiled without the bridge kernel and a step
+without gas without the drag (DESIGN.md principle 1).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class ContactParams(NamedTuple):
+    """The contact laws' constants (PHYSICS.md 2-4): E*, G*, the damping constants c_n and c_t of
+    eta = c sqrt(m* k) and the friction coefficient mu."""
+
+    e_star: float
+    g_star: float
+    c_n: float
+    c_t: float
+    mu: float
+
+
+class BridgeParams(NamedTuple):
+    """The liquid bridge's constants (PHYSICS.md 5): gamma, mu_l, S_o, h_c / R (eq 2-17), the
+    Mikami fit's A, B, C (eq 2-16) and the factor on the lubrication while the particles overlap."""
+
+    surface_tension: float
+    viscosity: float
+    min_separation: float
+    rupture_factor: float
+    fit_a: float
+    fit_b: float
+    fit_c: float
+    contact_lubrication: float
+
+
+class GasCoupling(NamedTuple):
+    """What the drag state of a particle is computed with (eq 2-20): the cell sizes, the gas's
+    density and viscosity and the drag law's index in `physics.drag.DRAG_LAWS`."""
+
+    dx: float
+    dy: float
+    density: float
+    viscosity: float
+    law: int
+
+
+class Particles(NamedTuple):
+    """The per-particle arrays of the step, in local order. On a slab (parallel/) x, v, w, f, tq,
+    radius, mass and ids include the ghosts after the owned particles; the others are owned only."""
+
+    x: np.ndarray  # (n, 3) positions
+    v: np.ndarray  # (n, 3) velocities
+    w: np.ndarray  # (n, 3) angular velocities
+    f: np.ndarray  # (n, 3) forces
+    tq: np.ndarray  # (n, 3) torques
+    radius: np.ndarray  # (n,)
+    mass: np.ndarray  # (n,)
+    ids: np.ndarray  # (n,) global ids
+    inv_mass: np.ndarray  # (n_own,)
+    inv_inertia: np.ndarray  # (n_own,)
+    wall_hist: np.ndarray  # (6 n_own, 3) wall springs, row 6 i + k
+    x_build: np.ndarray  # (n_own, 3) positions at the last list build
+
+
+class Lists(NamedTuple):
+    """The Verlet lists and their history: pairs (p, 2), hist (p, 3 or 4), wall_list (c, 2)."""
+
+    pairs: np.ndarray
+    hist: np.ndarray
+    wall_list: np.ndarray
+
+
+class Box(NamedTuple):
+    """The box: corners lo and hi, gravity (3,) and which of the six walls take part (bool (6,))."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    gravity: np.ndarray
+    walls: np.ndarray
+
+
+class Stepping(NamedTuple):
+    """The step's constants: dt; the list's skin and reach (skin, plus h_c when wet); the neighbour
+    search (`neighbors.SEARCHES` index); ids below n_ids; the overlap ratio that stops a run."""
+
+    dt: float
+    skin: float
+    reach: float
+    search: int
+    n_ids: int
+    overlap_limit: float
+
+
+for _record in (ContactParams, BridgeParams, GasCoupling, Particles):
+    _record.OFF = None  # the effect (or, for Particles, the DEM) is not in the scene

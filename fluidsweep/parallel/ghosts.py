@@ -1,0 +1,193 @@
+"""One rank's particles on its slab: the owned ones, their ghosts on the neighbours, migration.
+
+Rank r owns the particles of slab r (`slabs.Slabs`). Its step arrays (`all`) hold the owned
+particles first, then ghosts: copies of the neighbours' particles within the ghost range
+g = 2 R_max + reach (reach = skin + bridge rupture distance) of its faces. Between list builds the
+owned particles' whole state lives in `loc`. A build (`build`) migrates each particle that left the
+slab to its new owner with all its state and its pair history, may move the faces (rebalance),
+exchanges the ghosts and searches the pair list again; between builds `refresh` writes the owners'
+x, v, w into their ghosts (the forward exchange).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from fluidsweep.dem import forces
+from fluidsweep.dem.neighbors import build_pairs, carry_table, history_table, pair_keys
+from fluidsweep.dem.records import Box, Lists, Particles, Stepping
+from fluidsweep.parallel.slabs import Slabs, bins, place_faces, slab_work, work_histogram
+
+# Per-particle arrays that travel with a particle when it migrates; ghosts carry GHOST_FIELDS.
+OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq",
+                "gas_drag")
+GHOST_FIELDS = ("ids", "x", "v", "w", "radius", "mass")
+
+
+class SlabParticles:
+    """The particles of this rank's slab and the lists over them (owned and ghost particles)."""
+
+    def __init__(self, state, mine: np.ndarray, slabs: Slabs, ghost_range: float, comm, box: Box,
+                 stepping: Stepping, hist_width: int, options: dict):
+        self.comm, self.slabs, self.ghost_range = comm, slabs, ghost_range
+        self.box, self.stepping, self.options = box, stepping, options
+        self.rebalances = 0
+        self.n_own = int(mine.sum())
+        self.loc = {name: getattr(state, name)[mine].copy() for name in OWNED_FIELDS}
+        self.all = None
+        keys, table = history_table(state.pairs, state.hist, state.ids, stepping.n_ids)
+        if table.shape[1] != hist_width:  # a new state: no list, no history yet
+            table = np.zeros((0, hist_width))
+        self.build(keys, table, migrate=False)
+
+    def build(self, keys=None, table=None, migrate=True) -> None:
+        """Migrate, maybe rebalance, exchange ghosts and search the pair list again."""
+        self.sync_owned()
+        st, box = self.stepping, self.box
+        if keys is None:
+            keys, table = history_table(self.pairs, self.hist, self.all["ids"], st.n_ids)
+        if migrate:
+            self._rebalance_if_needed()
+            keys, table = self._migrate(keys, table)
+        L, no = self.loc, self.n_own
+        axis, comm = self.slabs.axis, self.comm
+        coord = L["x"][:no, axis]
+        lo_face, hi_face = self.slabs.bounds[comm.rank], self.slabs.bounds[comm.rank + 1]
+        first, last = comm.rank == 0, comm.rank == comm.size - 1
+        self.send_left = np.empty(0, np.int64) if first else np.nonzero(coord < lo_face + self.ghost_range)[0]
+        self.send_right = (np.empty(0, np.int64) if last
+                           else np.nonzero(coord >= hi_face - self.ghost_range)[0])
+        from_left, from_right = comm.sendrecv_neighbours(self._ghost_data(self.send_left),
+                                                         self._ghost_data(self.send_right))
+        ghosts = [g for g in (from_left, from_right) if g is not None]
+        self.n_from_left = len(from_left["ids"]) if from_left is not None else 0
+        self.n_from_right = len(from_right["ids"]) if from_right is not None else 0
+        self.all = {name: np.ascontiguousarray(np.concatenate([L[name][:no]] + [g[name] for g in ghosts]))
+                    for name in GHOST_FIELDS}
+        a = self.all
+        n_all = len(a["ids"])
+        self.f = np.zeros((n_all, 3))
+        self.tq = np.zeros((n_all, 3))
+        self.f[:no] = L["f"][:no]
+        self.tq[:no] = L["tq"][:no]
+        self.pairs = build_pairs(st.search, a["x"], a["radius"], a["ids"], st.n_ids, st.reach, box.lo, box.hi,
+                                 no)
+        self.hist = carry_table(keys, table, self.pairs, a["ids"], st.n_ids)
+        self.wall_list = forces.wall_candidates(a["x"][:no], a["radius"][:no], box.walls, box.lo, box.hi,
+                                                st.skin)
+        L["x_build"] = a["x"][:no].copy()
+        self.inv_mass = 1.0 / L["mass"]
+        self.inv_inertia = 1.0 / (0.4 * L["mass"] * L["radius"] ** 2)
+        self.wall_hist = np.ascontiguousarray(L["wall_hist"]).reshape(-1, 3)
+        self.receive = (np.empty((self.n_from_left, 9)), np.empty((self.n_from_right, 9)))
+        self.send = (np.empty((len(self.send_left), 9)), np.empty((len(self.send_right), 9)))
+        self.owned_views = (a["x"][:no], a["v"][:no], a["w"][:no], self.f[:no], self.tq[:no])
+        self.particles = Particles(a["x"], a["v"], a["w"], self.f, self.tq, a["radius"], a["mass"], a["ids"],
+                                   self.inv_mass, self.inv_inertia, self.wall_hist, L["x_build"])
+        self.lists = Lists(self.pairs, self.hist, self.wall_list)
+
+    def _ghost_data(self, rows):
+        return {name: self.loc[name][rows] for name in GHOST_FIELDS}
+
+    def sync_owned(self) -> None:
+        """Copy the step arrays of the owned particles back into `loc` (their home between builds)."""
+        if self.all is None:
+            return
+        no = self.n_own
+        for name in ("x", "v", "w"):
+            self.loc[name] = self.all[name][:no].copy()
+        self.loc["f"] = self.f[:no].copy()
+        self.loc["tq"] = self.tq[:no].copy()
+        self.loc["wall_hist"] = self.wall_hist.reshape(-1, 6, 3).copy()
+
+    def _migrate(self, keys, table):
+        """Send each owned particle that left the slab, with the history of all its pairs, to the
+        rank that owns its position now; returns the merged history table."""
+        L, comm, n_ids = self.loc, self.comm, self.stepping.n_ids
+        dest = self.slabs.owner(L["x"][:, self.slabs.axis])
+        stay = dest == comm.rank
+        outgoing = [None] * comm.size
+        first_id, second_id = keys // n_ids, keys % n_ids
+        for r in np.unique(dest[~stay]):
+            sel = dest == r
+            moving = L["ids"][sel]
+            rows = np.isin(first_id, moving) | np.isin(second_id, moving)
+            outgoing[r] = ({name: L[name][sel] for name in OWNED_FIELDS}, keys[rows], table[rows])
+        incoming = [m for m in comm.alltoall(outgoing) if m is not None]
+        self.loc = {name: np.concatenate([L[name][stay]] + [m[0][name] for m in incoming])
+                    for name in OWNED_FIELDS}
+        self.n_own = len(self.loc["ids"])
+        if incoming:
+            keys = np.concatenate([keys] + [m[1] for m in incoming])
+            table = np.concatenate([table] + [m[2] for m in incoming])
+            keys, first = np.unique(keys, return_index=True)  # a pair two ranks held: same bits
+            table = table[first]
+        return keys, np.ascontiguousarray(table)
+
+    def _rebalance_if_needed(self) -> None:
+        """Move the faces when the busiest slab's work exceeds the threshold times the mean."""
+        if self.options["balance"] == "even":
+            return
+        no = self.n_own
+        work = 1.0 + 0.5 * np.bincount(self.pairs.ravel(), minlength=len(self.all["ids"]))[:no]
+        per_rank = np.zeros(self.comm.size)
+        per_rank[self.comm.rank] = work.sum()
+        per_rank = self.comm.sum_(per_rank)
+        current = self.slabs.imbalance(per_rank)
+        if current <= self.options["rebalance_threshold"]:
+            return
+        axis = self.slabs.axis
+        edges = bins(self.box.hi[axis], self.ghost_range)
+        coord = self.all["x"][:no, axis]
+        hist = self.comm.sum_(work_histogram(coord, work, edges))
+        bounds = place_faces(hist, edges, self.comm.size, self.ghost_range)
+        predicted = self.slabs.imbalance(self.comm.sum_(slab_work(coord, work, bounds)))
+        if predicted < current:
+            self.slabs = type(self.slabs)(axis, bounds)
+            self.rebalances += 1
+
+    def refresh(self) -> None:
+        """The forward exchange: the owners' x, v, w into their ghosts on the neighbours."""
+        a = self.all
+        to_left, to_right = self.send
+        from_left, from_right = self.receive
+        _pack(a["x"], a["v"], a["w"], self.send_left, to_left)
+        _pack(a["x"], a["v"], a["w"], self.send_right, to_right)
+        self.comm.shift(to_left, to_right, from_left, from_right)
+        _unpack(from_left, self.n_own, a["x"], a["v"], a["w"])
+        _unpack(from_right, self.n_own + self.n_from_left, a["x"], a["v"], a["w"])
+
+    def owned(self):
+        """(ids, x, v, radius) of the owned particles."""
+        no, a = self.n_own, self.all
+        return a["ids"][:no], a["x"][:no], a["v"][:no], a["radius"][:no]
+
+    def part(self):
+        """This rank's share of the whole state: the owned particles' arrays, and the keys and
+        history of the pairs whose first particle it owns (each pair once)."""
+        self.sync_owned()
+        mine = self.pairs[:, 0] < self.n_own
+        return ({name: self.loc[name] for name in OWNED_FIELDS},
+                pair_keys(self.pairs[mine], self.all["ids"], self.stepping.n_ids), self.hist[mine])
+
+
+@njit(cache=True)
+def _pack(x, v, w, rows, buf):
+    """buf[m] = (x, v, w) of particle rows[m]: the ghosts a neighbour is sent each step."""
+    for m in range(rows.shape[0]):
+        i = rows[m]
+        for k in range(3):
+            buf[m, k] = x[i, k]
+            buf[m, 3 + k] = v[i, k]
+            buf[m, 6 + k] = w[i, k]
+
+
+@njit(cache=True)
+def _unpack(buf, start, x, v, w):
+    """The received ghosts into rows start, start + 1, ... of x, v, w."""
+    for m in range(buf.shape[0]):
+        for k in range(3):
+            x[start + m, k] = buf[m, k]
+            v[start + m, k] = buf[m, 3 + k]
+            w[start + m, k] = buf[m, 6 + k]
