@@ -130,16 +130,21 @@ def test_fluctuation_onset_of_a_bubbling_bed_within_its_velocity_bracket(size_ex
         assert below - 0.005 <= fluct["u_mf"] <= above, (seed, fluct["u_mf"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the stated uncertainty of umf_fluctuation is the noise of a model taken as right: on the bubbling "
-    "bed with one bubble size (square-root onset) it states about 0.002 m/s while missing U0 by "
-    "0.03 m/s (2.3 to 32 sigmas over 20 seeds, rms 15); with the linear rise, q = 1/2, rms z = 2.5, "
-    "since Bartlett's se(log std) ignores an intermittent signal's excess kurtosis). Seed 0: "
-    "0.599 +/- 0.002, 15 sigmas. Strict: an uncertainty that includes the rise's shape and the "
-    "signal's kurtosis shows up as XPASS."))
-def test_fluctuation_uncertainty_covers_a_bubbling_onset():
-    fluct = umf_from_series(bubbling_cases(0.0, seed=0), start_up=START_UP)["fluctuation"]
-    assert abs(fluct["u_mf"] - U0) < 3.0 * fluct["uncertainty"]
+@pytest.mark.parametrize("size_exponent", [0.0, 0.5, 1.0])
+def test_fluctuation_uncertainty_covers_a_bubbling_onset(size_exponent):
+    # The stated uncertainty must cover the true onset of data the fit's model did not make. Before
+    # it included the rise's shape (the bracket's width / sqrt(12)), it stated about 0.002 m/s on
+    # the one-size bubbles (q = 0) and missed U0 by 0.03 m/s (rms z 15 over 20 seeds). Now, over 20
+    # seeds: max |z| 1.87, 1.22, 1.42 for q = 0, 1/2, 1 (rms 1.76, 0.54, 1.09). Weighting by a
+    # kurtosis-corrected se(log std) instead made it worse (the intermittent points near the onset
+    # lose weight, and the convex rise's hinge moved out of its bracket, z = 3.1). Bound: every
+    # |z| < 3 over 6 seeds of each shape (a 3-sigma miss of a Gaussian error has probability
+    # 0.003 a try, so 18 tries pass by chance with 0.95 if the error is right).
+    for seed in range(6):
+        fluct = umf_from_series(bubbling_cases(size_exponent, seed), start_up=START_UP)["fluctuation"]
+        assert fluct["status"] == "located"
+        z = (fluct["u_mf"] - U0) / fluct["uncertainty"]
+        assert abs(z) < 3.0, (seed, fluct["u_mf"], fluct["uncertainty"])
 
 
 # The committed dry study's bed void fraction below u_mf: mean summary.bed_void_fraction of its

@@ -130,7 +130,12 @@ def umf_fluctuation(velocities, std_dp, log_std_err=None) -> dict:
     grid point. Its uncertainty is the profile-likelihood interval
     {u_b : SSE(u_b) <= SSE_min + c}, the 68 % (Delta chi^2 = 1) interval for one parameter, with the
     residual variance c = SSE_min / (n - 3) for unit weights, and c = max(1, SSE_min / (n - 3)) with
-    given errors (scaled up when the scatter exceeds them); `uncertainty` is its half-width.
+    given errors (scaled up when the scatter exceeds them). That interval takes the linear rise as
+    right; between two measured velocities the data cannot tell a linear rise from a concave one
+    (which puts the hinge at the last steady velocity) or a convex one (past the onset), so
+    `uncertainty` adds in quadrature to the interval's half-width the standard deviation of a
+    uniform error over the bracket of measured velocities around u_mf, its width / sqrt(12)
+    (`bracket`; the profile half-width alone is `profile_uncertainty`).
 
     The step must be significant: an F-test of the hinge (3 parameters) against a constant std
     (1 parameter) at level STEP_SIGNIFICANCE. No significant step means a flat std, read as a steady
@@ -202,12 +207,16 @@ def umf_fluctuation(velocities, std_dp, log_std_err=None) -> dict:
     interval_lo = _crossing(profile, grid[grid < u_b][::-1], u_b, threshold)
     interval_hi = _crossing(profile, grid[grid > u_b], u_b, threshold)
     half = 0.5 * (interval_hi - interval_lo)
+    below, above = float(u[u <= u_b].max()), float(u[u > u_b].min()) if u_b < u[-1] else float(u[-1])
+    total = math.hypot(half, (above - below) / math.sqrt(12.0))
     return result | {
         "status": "located",
         "u_mf": u_b,
-        "uncertainty": half,
+        "uncertainty": total,
+        "profile_uncertainty": half,
         "interval": (interval_lo, interval_hi),
-        "message": f"u_mf = {u_b:.4g} +/- {half:.2g} (hinge fit, F-test p = {p_value:.2g})",
+        "bracket": (below, above),
+        "message": f"u_mf = {u_b:.4g} +/- {total:.2g} (hinge fit, F-test p = {p_value:.2g})",
     }
 
 
