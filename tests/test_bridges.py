@@ -22,7 +22,6 @@ from scipy.optimize import brentq, minimize_scalar
 
 from fluidsweep.materials import Material, auto_time_step, effective_youngs, shear_modulus
 from fluidsweep.physics.bridges import (
-    DEFAULT_MIN_SEPARATION,
     bridge_radius,
     capillary_force,
     lubrication_normal,
@@ -31,10 +30,11 @@ from fluidsweep.physics.bridges import (
     lubrication_time_step_bound,
     rupture_distance,
 )
+from fluidsweep.scene import SCHEMA
 
 R = 5.0e-4
 GAMMA = 0.072
-S_O = DEFAULT_MIN_SEPARATION
+S_O = SCHEMA["liquid"]["min_separation"][1]  # the scene's default asperity size
 
 # ----- the exact meniscus (Young-Laplace) between two equal spheres -------------------------------
 #

@@ -4,25 +4,14 @@ Scalar functions only, like `fluidsweep.physics.contact`; the pair kernel comput
 (separation h = |x1 - x2| - R1 - R2, normal and tangential relative velocity) once and composes
 these. All quantities SI; `bridge_volume` is the dimensionless Vhat = V_bridge / R^3 of the scene
 key liquid.bridge_volume; `contact_angle` is in radians. R is the bridge radius of
-`bridge_radius` (the harmonic mean for unequal spheres).
-
-The constants below are the PHYSICS.md defaults for Python callers (scene defaults, tests). The
-numba functions never read them: numba freezes globals at compile time, so every parameter is an
-argument.
+`bridge_radius` (the harmonic mean for unequal spheres). Every parameter is an argument: numba
+freezes globals at compile time. The defaults are the scene's (fluidsweep.scene, PHYSICS.md 5).
 """
 
 import math
 
 from numba import njit
 
-# Dimensionless bridge volume V/R^3 (the thesis does not state one; PHYSICS.md 5).
-DEFAULT_BRIDGE_VOLUME = 1e-3
-# Contact angle theta in radians (perfect wetting).
-DEFAULT_CONTACT_ANGLE = 0.0
-# Liquid viscosity mu_l in Pa s (water).
-DEFAULT_VISCOSITY = 1e-3
-# Asperity size S_o in m: the floor on the separation in the lubrication laws.
-DEFAULT_MIN_SEPARATION = 1e-6
 # The lubrication of overlapping particles (scene key liquid.contact_lubrication, default "off"):
 # "floored", the laws at h_eff = S_o throughout the contact (the thesis' reading); "off", none while
 # h < 0 (the floored value still acts at 0 <= h <= S_o); "scaled", the floored value times
