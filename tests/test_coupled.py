@@ -365,15 +365,26 @@ def hex_lattice(cols, rows):
 
 @pytest.fixture
 def simple_reports(monkeypatch):
-    """Every SIMPLE report of the gas steps taken while the test runs."""
-    reports = []
-    real = gas_phase.step
+    """Every SIMPLE report of the gas steps taken while the test runs, less those of the warm-up
+    (`engine.simulation.warm_up`: a scratch copy compiles the gas before the timed steps)."""
+    reports, warming = [], []
+    real, real_warm_up = gas_phase.step, RUN_MODULE.warm_up
 
     def step(*args, **kwargs):
-        reports.append(real(*args, **kwargs))
-        return reports[-1]
+        report = real(*args, **kwargs)
+        if not warming:
+            reports.append(report)
+        return report
+
+    def warm_up(*args):
+        warming.append(True)
+        try:
+            real_warm_up(*args)
+        finally:
+            warming.clear()
 
     monkeypatch.setattr(gas_phase, "step", step)
+    monkeypatch.setattr(RUN_MODULE, "warm_up", warm_up)
     return reports
 
 

@@ -454,3 +454,22 @@ def test_step_time_excludes_compilation_with_a_cold_cache(tmp_path):
     assert out["inside"] == 0
     assert s["particle_steps_per_s"] == s["n_particles"] * s["steps"] / s["step_time_s"]
     assert s["warm_up_time_s"] > 0
+
+
+def test_the_ends_of_settling_and_of_the_run_have_one_snapshot_each(tmp_path):
+    """settle_time 4.01 ms, outputs every 2 ms: the regular outputs at 2 x 1015 and 4 x 1015 steps
+    fall 5 steps before the end of settling (step 2035) and of the run (4065). They are rows of the
+    time series, but only the ends (the coloured bed at the gas start, the final state) are snapshot
+    frames: no two frames less than half an output interval apart (ParaView would show both)."""
+    scene = Scene.from_toml("test-bed", {**TINY, "run.settle_time": 0.00401})
+    result = run(scene, tmp_path / "run", quiet=True)
+    steps, settle = output_steps(result.summary, scene)
+    every = round(scene["run"]["output_interval"] / result.summary["dem_dt"])
+    end = steps[-1]
+    near = [k for k in steps if k not in (settle, end) and min(abs(k - settle), end - k) < every / 2]
+    assert len(near) == 2 and result.timeseries["step"].tolist() == steps
+    with h5py.File(result.path / "snapshots.h5", "r") as h5:
+        times = h5["time"][...]
+    expected = [k for k in steps if k not in near]
+    np.testing.assert_array_equal(times, result.timeseries.set_index("step").loc[expected, "t"].to_numpy())
+    assert np.diff(times).min() >= 0.5 * scene["run"]["output_interval"] - 1e-12

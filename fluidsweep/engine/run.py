@@ -160,10 +160,11 @@ def run(
 
 def _frame_steps(every: int, settle_steps: int, total: int):
     """Whether the output at a step writes a snapshot frame: every output does, except a regular
-    one (a multiple of the output interval) within half an interval of the end of settling, whose
-    frame would sit beside the settling end's (two frames a few steps apart)."""
+    one (a multiple of the output interval) within half an interval of the end of settling or of
+    the run, whose frame would sit a few steps from that end's."""
     def frame(step: int) -> bool:
-        return step in (settle_steps, total) or abs(step - settle_steps) >= 0.5 * every
+        return step in (settle_steps, total) or (abs(step - settle_steps) >= 0.5 * every
+                                                 and total - step >= 0.5 * every)
 
     return frame
 

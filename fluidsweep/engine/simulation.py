@@ -128,6 +128,13 @@ class Setup:
             later.add(self.settle_steps)
         return [step] + sorted(s for s in later if s > step)
 
+    def variants(self, step: int, drag: np.ndarray) -> list[tuple[BridgeParams | None, np.ndarray | None]]:
+        """The (bridge record, drag state) the step kernels take in each phase from `step` on
+        (`starts`): the bridges OFF before the wet start, the drag OFF before the gas starts."""
+        wet, gas = self.liquid is not None, "gas" in self.effects
+        return [(self.bridge if wet and p >= self.wet_start_step else BridgeParams.OFF,
+                 drag if gas and p >= self.settle_steps else None) for p in self.starts(step)]
+
 
 class Counts(NamedTuple):
     """A stepper's counters: contacts now, the worst overlap ratio since the last output, list
@@ -296,6 +303,12 @@ class Simulation:
         else:  # resumed: the wall list is a function of the positions at the last build
             self.wall_list = forces.wall_candidates(state.x_build, state.radius, self.walls, self.lo,
                                                     self.hi, setup.stepping.skin)
+        if state.n:  # compile the step of each phase (`warm_up` compiles the rest of a run)
+            lists = Lists(state.pairs, state.hist, self.wall_list)
+            for bridge, drag in setup.variants(state.step, state.gas_drag):
+                integrate.entry_point(integrate.advance, self._particles(), lists, setup.box, setup.stepping,
+                                      self.contact, bridge, drag, 0)
+        schedule(self, 0)  # what is due now: the gas and the liquid of a run without settling
 
     def _particles(self) -> Particles:
         s = self.state

@@ -70,7 +70,7 @@ class ParallelSimulation:
         self.bridges_formed = 0  # by this object's steps, summed over the ranks at `sync`
         self.bridges_ruptured = 0
         self._local_counts = np.zeros(3)  # contacts (latest), bridges formed, ruptured here
-        self._forces = {}  # compute_forces' machine code by (wet, gas on): the types never change
+        self._forces = {}  # compute_forces' machine code by (wet, gas on)
         options = {**DEFAULTS, **(scene.get("parallel") or {})}
         r_max = float(state.radius.max()) if state.n else scene["particles"]["radius"]
         ghost_range = 2.0 * r_max + setup.stepping.reach
@@ -82,6 +82,9 @@ class ParallelSimulation:
                                   setup.hist_width, options)
         if state.step == 0:
             self._prime()
+        for bridge, drag in setup.variants(state.step, self.slab.loc["gas_drag"]):
+            self._compute_forces(bridge, drag)
+        schedule(self, 0)  # what is due now, as on one rank
         self.sync()
 
     def _prime(self) -> None:
@@ -117,12 +120,7 @@ class ParallelSimulation:
         s, comm, sl, setup = self.state, self.comm, self.slab, self.setup
         box, contact, bridge = setup.box, setup.contact, self.bridge
         active = self.gas is not None and self.gas.active
-        key = (bridge is not None, active)
-        if key not in self._forces:
-            self._forces[key] = integrate.entry_point(integrate.compute_forces, sl.particles, sl.lists, box,
-                                                      contact, bridge, sl.loc["gas_drag"] if active else None,
-                                                      self.dt, sl.n_own)
-        compute_forces = self._forces[key]
+        compute_forces = self._compute_forces(bridge, sl.loc["gas_drag"] if active else None)
         half = 0.5 * self.dt
         trigger = (0.5 * setup.stepping.skin) ** 2
         for _ in range(nsteps):
@@ -150,6 +148,16 @@ class ParallelSimulation:
             self.max_overlap = max(self.max_overlap, worst)
             if comm.max_(np.array([worst]))[0] > OVERLAP_LIMIT:
                 self._fail_collectively(who if worst > OVERLAP_LIMIT else -1, worst, overlap=True)
+
+    def _compute_forces(self, bridge, drag):
+        """`integrate.compute_forces`' machine code for this bridge record and drag state (OFF or
+        not), compiled once: the types of the slab's arrays never change."""
+        key = (bridge is not None, drag is not None)
+        if key not in self._forces:
+            sl, setup = self.slab, self.setup
+            args = (sl.particles, sl.lists, setup.box, setup.contact, bridge, drag, self.dt, sl.n_own)
+            self._forces[key] = integrate.entry_point(integrate.compute_forces, *args)
+        return self._forces[key]
 
     def _fail_collectively(self, bad: int, worst: float, overlap: bool = False) -> None:
         """Every rank raises the same RunFailed, naming the lowest-id particle that failed."""
