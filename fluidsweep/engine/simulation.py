@@ -229,7 +229,7 @@ def warm_up(make: Callable[[DemState], Stepper], state: DemState) -> None:
         scratch.state.time = step * scratch.dt
         try:
             scratch.advance(1)
-        except RunFailed:  # the run itself will say so
+        except RuntimeError:  # RunFailed, or the gas's on a bed not yet settled: the run will say
             return
 
 
