@@ -431,7 +431,10 @@ scene = Scene.from_toml("test-bed", json.loads(sys.argv[2]))
 with event.install_listener("numba:compile", Compiles()):
     summary = run(scene, sys.argv[1], quiet=True).summary
 inside = [t for t in compiles if any(a <= t <= b for a, b in timed)]
-print(json.dumps({"compiles": len(compiles), "inside": len(inside), "summary": summary}))
+from fluidsweep.dem.integrate import compute_forces  # noqa: E402
+kernels = [(str(sig[4]), str(sig[5]), "pair_forces_wet" in compute_forces.inspect_llvm(sig),
+            "frozen_gas_forces" in compute_forces.inspect_llvm(sig)) for sig in compute_forces.signatures]
+print(json.dumps({"compiles": len(compiles), "inside": len(inside), "kernels": kernels, "summary": summary}))
 """
 
 
@@ -440,7 +443,8 @@ def test_step_time_excludes_compilation_with_a_cold_cache(tmp_path):
     then starts the gas and adds the liquid, compiles every kernel before the timed steps: none of
     numba's compilations starts inside a timed `advance`, so step_time_s and particle_steps_per_s
     are the steps' alone. Without the warm-up the first advance compiles the step and the gas
-    start compiles the gas."""
+    start compiles the gas. The compiled force kernels (inspectable here, not loaded from a cache)
+    are one for each phase, each with only its own effects' code."""
     overrides = {**TINY, "gas.inlet_velocity": 0.3, "gas.cells": [4, 8], "liquid.surface_tension": 0.01,
                  "liquid.added_at": "gas"}
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
@@ -452,6 +456,10 @@ def test_step_time_excludes_compilation_with_a_cold_cache(tmp_path):
     assert s["status"] == "ok" and s["effects"] == ["dem", "bridges", "gas"]
     assert out["compiles"] > 10  # the cache was cold
     assert out["inside"] == 0
+    # the step of each phase has only its effects' code (DESIGN.md principle 1): the settling's is
+    # dry and without gas, the run's wet with the gas's drag
+    assert sorted(out["kernels"]) == [
+        ["BridgeParams(float64 x 8)", "array(float64, 2d, C)", True, True], ["none", "none", False, False]]
     assert s["particle_steps_per_s"] == s["n_particles"] * s["steps"] / s["step_time_s"]
     assert s["warm_up_time_s"] > 0
 
