@@ -78,9 +78,10 @@ def compute_forces(p, lists, box, contact, bridge, drag, dt, n_own):
 
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured)."""
     x, v, w, f, tq, radius, mass = p.x, p.v, p.w, p.f, p.tq, p.radius, p.mass
+    gravity = box.gravity
     for i in range(x.shape[0]):
         for k in range(3):
-            f[i, k] = mass[i] * box.gravity[k]
+            f[i, k] = mass[i] * gravity[k]
             tq[i, k] = 0.0
     formed = ruptured = 0
     if bridge is not None:
@@ -108,6 +109,7 @@ def advance(p, lists, box, stepping, contact, bridge, drag, nsteps):
     ruptured, status, particle).
     """
     x, v, w, f, tq, radius, ids = p.x, p.v, p.w, p.f, p.tq, p.radius, p.ids
+    inv_mass, inv_inertia, x_build = p.inv_mass, p.inv_inertia, p.x_build
     lo, hi, dt, n_ids = box.lo, box.hi, stepping.dt, stepping.n_ids
     half = 0.5 * dt
     trigger = (0.5 * stepping.skin) ** 2
@@ -115,7 +117,7 @@ def advance(p, lists, box, stepping, contact, bridge, drag, nsteps):
     worst_run = 0.0
     contacts = formed = ruptured = 0
     for step in range(nsteps):
-        bad, moved2 = kick_drift(x, v, w, f, tq, p.inv_mass, p.inv_inertia, half, dt, lo, hi, p.x_build)
+        bad, moved2 = kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half, dt, lo, hi, x_build)
         if bad >= 0:
             status = NOT_FINITE if not np.isfinite(x[bad]).all() else LEFT_BOX
             return lists, step + 1, rebuilds, worst_run, contacts, formed, ruptured, status, bad
@@ -123,13 +125,13 @@ def advance(p, lists, box, stepping, contact, bridge, drag, nsteps):
             pairs = build_pairs(stepping.search, x, radius, ids, n_ids, stepping.reach, lo, hi, x.shape[0])
             hist = carry_history(lists.pairs, lists.hist, pairs, ids, n_ids)
             lists = Lists(pairs, hist, wall_candidates(x, radius, box.walls, lo, hi, stepping.skin))
-            p.x_build[:] = x
+            x_build[:] = x
             rebuilds += 1
         worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, dt,
                                                            x.shape[0])
         formed += new
         ruptured += broken
-        kick(v, w, f, tq, p.inv_mass, p.inv_inertia, half)
+        kick(v, w, f, tq, inv_mass, inv_inertia, half)
         if worst > worst_run:
             worst_run = worst
         if worst > stepping.overlap_limit:
