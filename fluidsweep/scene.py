@@ -14,7 +14,7 @@ was without the key (rolling friction 0, liquid conservation off, no radius dist
 leaves a neutral key out while it has its off value: scenes that do not use the effect keep the
 hash they had before the key existed, and a scene that turns it on gets a new one. Two rules keep
 identities stable: a neutral key's off value may never change, and a key that has been part of
-hashes may never be made neutral. tests/test_scene.py pins the hashes of the built-in scenes.
+hashes may never be made neutral. tests/unit/test_scene.py pins the hashes of the built-in scenes.
 """
 
 from __future__ import annotations

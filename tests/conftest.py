@@ -1,5 +1,11 @@
 """Shared fixtures: the MPI launcher that matches this interpreter's mpi4py.
 
+The tests are grouped: unit/ (the laws and small pieces against independent references: force
+laws, drag, numbers, mixing and u_mf estimators, mapping, neighbour search, the scene, the import
+graph, lint), verification/ (the engine and the gas against theory and published results), mpi/
+(K ranks against one, the launcher), sweep/ (studies, Dask, SLURM, tables, the report) and
+end_to_end/ (the command, the run directory, a whole bench).
+
 The MPI tests never skip: with the `[test]` extra installed the mpich wheel's mpiexec sits beside
 `sys.executable`, and a machine without a matching launcher fails them with a message that says
 what to install (fluidsweep/parallel/launcher.py).

@@ -63,7 +63,7 @@ def segregation_intensity(x, color, k: int = NEIGHBOURS) -> float:
 def random_intensity(x, color, k: int = NEIGHBOURS, shuffles: int = SHUFFLES, seed: int = 0) -> float:
     """I_r: the rms of the intensity of segregation over `shuffles` random permutations of the
     colours over the particles, on the bed's own neighbour lists (so that I_r^2 estimates the
-    exact E[I^2] of a shuffle, tests/test_mixing.py). Pass x and color in particle-id order for a
+    exact E[I^2] of a shuffle, tests/unit/test_mixing.py). Pass x and color in particle-id order for a
     result that does not depend on the run's order. NaN with k or fewer particles."""
     if len(x) <= k:
         return math.nan
@@ -144,7 +144,7 @@ def _free_fit(t, y, start) -> tuple[float, float]:
 def fit_mixing_rate(t, intensity, i_r: float = RANDOM_INTENSITY) -> dict:
     """Fit I(t) = I_r + A exp(-k (t - t[0])), A = I_0 - I_r >= 0, k >= 0, I_r fixed, by least
     squares; t[0] is the gas start. Errors by batch means over the residuals
-    (`batch_means_covariance`), calibrated on AR(1) series in tests/test_mixing.py.
+    (`batch_means_covariance`), calibrated on AR(1) series in tests/unit/test_mixing.py.
 
     Returns mixing_rate_per_s, mixing_rate_stderr, intensity_fit_initial (I_0),
     intensity_fit_asymptote (I_r), free_fit_rate_per_s and free_fit_asymptote (the diagnostic fit

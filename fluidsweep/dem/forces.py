@@ -5,7 +5,7 @@ Conventions: for a pair (a, b) the unit normal n points from b to a; v_n > 0 whe
 the contact-point velocity of a relative to b is v_a - v_b + n x (R_a w_a + R_b w_b); the
 tangential spring xi (pair history) belongs to a, and the force on a is F_n n + F_t, on b its
 opposite. The torque on either body is -R n x F_t with its own R (a sphere sliding on a floor comes
-to pure rolling at 5/7 v0: tests/test_verification.py).
+to pure rolling at 5/7 v0: tests/verification/test_verification.py).
 
 The parameters are the records of `fluidsweep.dem.records`: `ContactParams` (E*, G*, c_n, c_t, mu)
 and, in a wet scene, `BridgeParams`. A dry scene runs `pair_forces`, which has no bridge branch and
@@ -45,7 +45,7 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, co
     not its elastic part as PHYSICS.md 4 writes: with the elastic part friction is capped low while
     damping loads the contact and still acts after the normal force has dropped to zero, so an
     oblique sliding impact misses the Coulomb impulse mu (1 + e) v_n by 7 % at e = 0.5
-    (tests/test_verification.py::test_oblique_impact_gross_sliding).
+    (tests/verification/test_verification.py::test_oblique_impact_gross_sliding).
     """
     e_star, g_star, c_n, c_t, mu = contact
     vn = vcx * nx + vcy * ny + vcz * nz
@@ -188,9 +188,9 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, 
     stiffness_scale^0.4 "scaled"); at 0 <= h <= S_o they keep the floored value. Where that factor
     is not 1 the damper jumps at h = 0 (by c_n(S_o) v_n), sampled once per step like the bridge's
     own switch-on at formation (F_c(0)): a first-order error at each crossing
-    (tests/test_wet_softening.py). The normal damper acts on the pair's velocity at the end of the
-    step (c_n / (1 + c_n dt / 2 m*)): Crank-Nicolson for the pair, so the lubrication loss is second
-    order in dt.
+    (tests/verification/test_wet_softening.py). The normal damper acts on the pair's velocity at the
+    end of the step (c_n / (1 + c_n dt / 2 m*)): Crank-Nicolson for the pair, so the lubrication
+    loss is second order in dt.
     `bridge` is `Liquid.bridge_params()`, a `records.BridgeParams`.
 
     The Verlet list must reach R_a + R_b + h_c + skin so that a bridge cannot leave it unseen.

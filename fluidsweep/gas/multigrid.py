@@ -62,9 +62,10 @@ flux scale) was 2e-6, 2e-8, 4e-9, 4e-10 at rtol 1e-6, 1e-8, 1e-9, 1e-10, so PISO
 and ended on the same p (to 6e-15 of its range) at every rtol from 1e-6 down, its outer iterations
 absorbing the inexact p'.
 
-Measured (tests/test_multigrid.py): 12-19 iterations to 1e-10 from 10 x 64 to 66 x 400 on random and
-bed-like coefficients, independent of ny; per iteration about 30-40 ns per cell on one core, so
-the banded Cholesky solve is faster below about 33 x 200 cells and MG-CG above (3.4x at 66 x 400).
+Measured (tests/verification/test_multigrid.py): 12-19 iterations to 1e-10 from 10 x 64 to
+66 x 400 on random and bed-like coefficients, independent of ny; per iteration about 30-40 ns per
+cell on one core, so the banded Cholesky solve is faster below about 33 x 200 cells and MG-CG above
+(3.4x at 66 x 400).
 """
 
 import numpy as np

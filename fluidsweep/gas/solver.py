@@ -48,16 +48,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from fluidsweep.errors import GasDiverged, GasNotConverged
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
 from fluidsweep.gas.linear import pressure_solve, rb_gauss_seidel, residual_rows, row_order_sum
-
-
-class GasNotConverged(RuntimeError):
-    """SIMPLE reached its iteration cap (raised only with SimpleControls(raise_on_failure=True))."""
-
-
-class GasDiverged(RuntimeError):
-    """A gas field became NaN or infinite; the state is left as it was before the step."""
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from fluidsweep.errors import LauncherError
+
 FAMILIES = {  # family -> marks in the library version string or the launcher's --version
     "Open MPI": ("open mpi", "openrte"),
     "Intel MPI": ("intel(r) mpi",),
@@ -37,10 +39,6 @@ _PROBE = (
     "print(lib[0] if lib else '')\n"
     "print(MPI.Get_library_version())\n"
 )
-
-
-class LauncherError(RuntimeError):
-    """No MPI launcher matching mpi4py; the message says what to install."""
 
 
 def family(text: str) -> str | None:

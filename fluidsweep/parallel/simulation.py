@@ -16,7 +16,7 @@ and `schedule`, this rank's `ghosts.SlabParticles` and the gas on slabs of cell 
 5. half kick of the owned particles; one reduction of the worst overlap.
 
 The pair list is sorted by global pair key, so every particle's force is summed in the same order
-as on one rank: a run on K ranks repeats the serial run bit for bit (tests/test_parallel.py).
+as on one rank: a run on K ranks repeats the serial run bit for bit (tests/mpi/test_parallel.py).
 The gas's cell rows are split over the ranks too (`gas_phase`, `gas_slabs`), with the serial
 numbers.
 """

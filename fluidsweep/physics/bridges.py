@@ -30,7 +30,9 @@ def bridge_radius(r1, r2):
 
 @njit(cache=True)
 def rupture_distance(radius, bridge_volume, contact_angle):
-    """h_c = R (0.62 theta + 0.99) Vhat^0.34 (eq 2-17; Lian et al. 1993), Vhat = V / R^3."""
+    """h_c = R (0.62 theta + 0.99) Vhat^0.34 (eq 2-17: Mikami et al. 1998's fit, not Lian et al.
+    1993's criterion (1 + theta / 2) V^(1/3)), Vhat = V / R^3; within 8 % of the exact meniscus's
+    rupture (tests/unit/test_bridges.py)."""
     return radius * (0.62 * contact_angle + 0.99) * bridge_volume**0.34
 
 

@@ -17,8 +17,8 @@ import itertools
 import math
 from pathlib import Path
 
+from fluidsweep.analysis.derived import first_cohesive_bracket
 from fluidsweep.sweep import cases as cs
-from fluidsweep.sweep.derived import first_cohesive_bracket
 from fluidsweep.sweep.study import Case, Study
 from fluidsweep.sweep.studyrun import Runner, StudyRun
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fluidsweep.sweep.derived import DRY_THRESHOLD, measured_transition, mixing_relative_to_dry
+from fluidsweep.analysis.derived import DRY_THRESHOLD, measured_transition, mixing_relative_to_dry
 
 MARKERS = {
     True: ("^", "cohesive (Bo_g, Co, Ca_g > 1)"),

@@ -2,7 +2,7 @@
 aggregate tables, by `fluidsweep.sweep.tables.write_tables`.
 
 Column naming: the swept parameters keep their dotted scene names ("particles.friction"); nothing
-else has a dot in its name, so `swept_columns(frame)` finds them again in any results table.
+else has a dot in its name, so `analysis.derived.swept_columns(frame)` finds them again in any results table.
 """
 
 from __future__ import annotations
@@ -107,11 +107,6 @@ def case_row(
     for key in RECORD_COLUMNS:
         row[key] = record.get(key)
     return row
-
-
-def swept_columns(frame: pd.DataFrame) -> list[str]:
-    """The swept-parameter columns of a results table (the dotted scene keys)."""
-    return [c for c in frame.columns if "." in c]
 
 
 def results_frame(rows: list[dict]) -> pd.DataFrame:

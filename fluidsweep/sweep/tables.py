@@ -21,8 +21,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from fluidsweep.analysis import derived
 from fluidsweep.io.files import write_parquet
-from fluidsweep.sweep import derived
 from fluidsweep.sweep.results import case_row, long_series, results_frame
 
 TABLES = ("results", "timeseries", "umf", "mixing", "transitions")

@@ -1,5 +1,5 @@
-"""The gas cases of tests/test_parallel_gas.py, stepped on slabs: `mpiexec -n K python
-tests/mpi_gas_case.py OUTFILE` writes (on rank 0) OUTFILE.npz with, per case, the gathered p, u_x,
+"""The gas cases of tests/mpi/test_parallel_gas.py, stepped on slabs: `mpiexec -n K python
+tests/mpi/mpi_gas_case.py OUTFILE` writes (on rank 0) OUTFILE.npz with, per case, the gathered p, u_x,
 u_y, the SIMPLE iterations and residual histories of every step, the row bounds used, and the
 number of halo entries that differ from the gathered whole grid (0 when every halo is current).
 Every case runs with each of the CONTROLS: SIMPLE, and PISO with 2 and 3 correctors (3 takes the

@@ -190,7 +190,7 @@ def test_slurm_client_exits_when_its_worker_job_is_cancelled(slurm, tmp_path, en
 def test_a_two_rank_case_under_run_sbatch(slurm, tmp_path, env, site, ranks):
     """The pip mpich's ranks make one run under its own mpiexec and under srun with PMI2. (Plain
     `srun -n 2` starts two one-rank copies in one directory, which may or may not crash each other;
-    the study's ranks check fails such a case: tests/test_site.py.)"""
+    the study's ranks check fails such a case: tests/sweep/test_site.py.)"""
     study(tmp_path, "mpi", '"run.seed" = [0]', "[execution]\nranks_per_case = 2\n")
     flags = []
     if site:

@@ -1,13 +1,14 @@
 """The gas's SIMPLE and PISO steps on slabs of cell rows (fluidsweep/parallel/gas_slabs.py, issue 5)
 against the serial `solver.step`, on 1 rank in this process (`SerialComm`, the path `mpiexec -n 1`
-takes too) and on K = 2..4 ranks under mpiexec (oversubscribed on two cores) through tests/mpi_gas_case.py.
+takes too) and on K = 2..4 ranks under mpiexec (oversubscribed on two cores) through
+tests/mpi/mpi_gas_case.py.
 
 Bound asserted (the module docstring's contract): p, u_x, u_y, the SIMPLE iteration counts and the
 residual histories (mass, u_x, u_y) are bit-identical to the serial step's on any K, because every
 global sum is taken in row order on both sides; for SIMPLE and for PISO with 2 and 3 correctors
 (mpi_gas_case.CONTROLS). Every halo entry equals the owner's value.
 
-The deposition onto the slabs is tested in the coupled runs of tests/test_parallel.py.
+The deposition onto the slabs is tested in the coupled runs of tests/mpi/test_parallel.py.
 """
 
 import sys

@@ -8,7 +8,7 @@ Three kinds of data:
   hinge, edges), not the location of a real onset;
 - the bubbling bed, not generated from the fitted model: the two-phase theory's bubbles as shot
   noise (Poisson eruptions, each a decaying pressure pulse), with a sharp, known onset U0;
-- the committed dry u_mf study's simulated series (tests/data/umf_dry_pressure_drop.csv), against
+- the committed dry u_mf study's simulated series (tests/unit/data/umf_dry_pressure_drop.csv), against
   Ergun's u_mf at the bed's measured void fraction.
 """
 

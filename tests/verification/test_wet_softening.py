@@ -31,7 +31,7 @@ def ode_restitution(r):
 def test_floored_simulated_restitution_follows_the_laws_at_each_stiffness(table, scale):
     # the engine against the ODE of the same laws at the same stiffness and at the speed of the
     # run it comes from (the highest stuck one, v_crit_sim_lo; e_wet depends on the speed): 2e-3,
-    # as in tests/test_wet_collision.py (dry Verlet error, lubrication lag, exit interpolation)
+    # as in tests/verification/test_wet_collision.py (dry Verlet error, lubrication lag, exit interpolation)
     r = table["floored", scale]
     assert r["e_contact_sim"] == pytest.approx(ode_restitution(r), rel=2e-3)
     assert table["floored", 1.0]["v_crit_error"] == 0.0 and table["floored", 1.0]["e_wet_error"] == 0.0

@@ -284,7 +284,7 @@ def test_collision_matches_an_ode_integration(v0, t_end, separates):
     at rupture). The DEM switches it on at the first step with h <= 0, so it acts up to one step
     early or late; the velocity error this leaves is at most du = dt (F_c(0) + c_n(S_o) v0 +
     F_c(h_c)) / m* (1 % of v0 at 0.2 m/s), first order in dt; Verlet's own O(dt^2) error is smaller
-    (the dry restitution is within 1 %, tests/test_verification.py). So the final relative
+    (the dry restitution is within 1 %, tests/verification/test_verification.py). So the final relative
     velocity must agree within du and h(t) within du (t - t_contact). Measured: at most 0.22 du and
     0.30 of the h bound. The worst velocity error over the phases must also fall at least twice
     from dt to dt/4 (first order: four times; measured 4.8 and 4.3).
@@ -348,7 +348,7 @@ def test_bridge_survives_neighbour_list_rebuilds():
 
 def interrupt_after(monkeypatch, step):
     """Make Simulation.advance raise KeyboardInterrupt (as Ctrl-C would) once the state has passed
-    `step`; chunks of 300 steps make it land between two outputs (as in tests/test_run.py)."""
+    `step`; chunks of 300 steps make it land between two outputs (as in tests/end_to_end/test_run.py)."""
     real = Simulation.advance
 
     def advance(self, nsteps):
@@ -499,7 +499,7 @@ def test_bridges_are_passive(gap, u0, liquid, nsteps):
     (dt = 0.2 of the lubrication bound); it stops within a few steps of contact and sticks.
     The water collision runs with contact_lubrication "floored", whose 26 % D_lub the resolution
     check was set for; with "off" D_lub is 6.6 % of E_0, below 10 (T_rupt + Q) (the 1 % Hertz
-    overlap's Q), so the check would not resolve it (tests/test_contact_lubrication.py balances
+    overlap's Q), so the check would not resolve it (tests/verification/test_contact_lubrication.py balances
     the "off" collision's energy)."""
     probe = pair(0.0, u0, liquid, restitution=1.0)
     if gap is None:  # first contact half a step after the third step

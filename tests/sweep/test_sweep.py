@@ -12,22 +12,22 @@ import pandas as pd
 import pytest
 
 from fluidsweep import numbers
-from fluidsweep.analysis.umf import umf_from_series
-from fluidsweep.scene import Scene, SceneError
-from fluidsweep.sweep import cases as cs
-from fluidsweep.sweep.cli import add_regime_map_parser, add_sweep_parser
-from fluidsweep.sweep.derived import (
+from fluidsweep.analysis.derived import (
     first_cohesive_bracket,
     measured_transition,
     mixing_relative_to_dry,
     umf_by_surface_tension,
 )
+from fluidsweep.analysis.umf import umf_from_series
+from fluidsweep.scene import Scene, SceneError
+from fluidsweep.sweep import cases as cs
+from fluidsweep.sweep.cli import add_regime_map_parser, add_sweep_parser
 from fluidsweep.sweep.regime import regime_map
 from fluidsweep.sweep.results import case_numbers
 from fluidsweep.sweep.slurm import cluster_options, render_run_job, render_sweep_job, slurm_memory
 from fluidsweep.sweep.study import Study, StudyError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = {"run.settle_time": 0.005, "run.duration": 0.005}
 
 

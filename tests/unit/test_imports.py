@@ -36,9 +36,7 @@ import functools
 import shutil
 from pathlib import Path
 
-import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = "fluidsweep"
 LAYERS = (
     ("errors", "_jitcache", "progress"),
@@ -57,14 +55,6 @@ LAYERS = (
     ("sweep", "bench", "verify"),
     ("cli", ""),  # "": the package's __init__
 )
-# Cycles (as the set of modules they join) and upward imports that are known and being removed. Each
-# is allowed by name until it is gone; its test in test_known_exception_is_gone then passes, which
-# fails as a strict xfail: delete the entry here.
-KNOWN_CYCLES: dict[frozenset[str], str] = {}
-KNOWN_UPWARD: dict[tuple[str, str], str] = {}
-# Exception classes still defined where they are raised, beside their copy in errors.py, until their
-# modules import them from there (issue 16 item 4): two classes of one name would not catch each other.
-KNOWN_OUTSIDE_ERRORS = {"LauncherError", "GasNotConverged", "GasDiverged"}
 
 
 def modules(root: Path) -> dict[str, Path]:
@@ -185,15 +175,13 @@ def exception_classes(root: Path = ROOT) -> dict[str, list[str]]:
 
 
 def problems(root: Path = ROOT) -> tuple[list[str], list[str]]:
-    """(cycles, upward imports) of the package under `root`, as messages, less the known ones."""
+    """(cycles, upward imports) of the package under `root`, as messages."""
     graph = import_graph(root)
-    found = cycles(graph)
-    inside_known = {m for c in found if c in KNOWN_CYCLES for m in c}
-    bad_cycles = [named(graph, c) for c in found if c not in KNOWN_CYCLES]
+    bad_cycles = [named(graph, c) for c in cycles(graph)]
     upward = []
     for a, edges in sorted(graph.items()):
         for b, where in sorted(edges.items()):
-            if layer(b) > layer(a) and (a, b) not in KNOWN_UPWARD and not {a, b} <= inside_known:
+            if layer(b) > layer(a):
                 upward.append(f"{where}: {a} (layer {layer(a) + 1}) imports {b} (layer {layer(b) + 1})")
     return bad_cycles, upward
 
@@ -223,25 +211,7 @@ def test_no_import_from_a_lower_layer_to_a_higher_one():
 
 def test_every_exception_class_is_defined_in_errors_py():
     outside = {c: m for c, m in exception_classes().items() if m != [f"{PACKAGE}.errors"]}
-    assert set(outside) <= KNOWN_OUTSIDE_ERRORS, f"define these in {PACKAGE}/errors.py: {outside}"
-
-
-@pytest.mark.parametrize(
-    "known",
-    [*KNOWN_CYCLES, *KNOWN_UPWARD, *sorted(KNOWN_OUTSIDE_ERRORS)],
-    ids=[*KNOWN_CYCLES.values(), *KNOWN_UPWARD.values(), *sorted(KNOWN_OUTSIDE_ERRORS)],
-)
-@pytest.mark.xfail(strict=True, reason="a known cycle, upward import or exception class, being removed")
-def test_known_exception_is_gone(known):
-    """Fails while the exception is there; once it is gone this passes and, as a strict xfail, fails:
-    remove its entry from KNOWN_CYCLES, KNOWN_UPWARD or KNOWN_OUTSIDE_ERRORS."""
-    graph = import_graph()
-    if isinstance(known, frozenset):
-        assert known not in cycles(graph)
-    elif isinstance(known, tuple):
-        assert known[1] not in graph[known[0]]
-    else:
-        assert exception_classes()[known] == [f"{PACKAGE}.errors"]
+    assert not outside, f"define these in {PACKAGE}/errors.py: {outside}"
 
 
 def test_the_checks_find_an_injected_cycle_upward_import_and_exception(tmp_path):

@@ -472,7 +472,7 @@ def test_cells_one_and_a_half_diameters_wide_warn_and_run(tmp_path, simple_repor
 
 def interrupt_after(monkeypatch, step):
     """Make Simulation.advance raise KeyboardInterrupt (as Ctrl-C would) once the state has passed
-    `step`; chunks of 100 steps make it land between two outputs (as in tests/test_run.py)."""
+    `step`; chunks of 100 steps make it land between two outputs (as in tests/end_to_end/test_run.py)."""
     real = Simulation.advance
 
     def advance(self, nsteps):
