@@ -101,6 +101,7 @@ class Material:
     restitution: float  # the e the damping gives
     damping_c: float
     tangential_damping: bool
+    rolling_friction: float = 0.0
 
     @classmethod
     def from_scene(cls, scene) -> Material:
@@ -120,6 +121,7 @@ class Material:
             restitution=e,
             damping_c=c,
             tangential_damping=p["tangential_damping"],
+            rolling_friction=p["rolling_friction"],
         )
 
     @property
@@ -136,11 +138,11 @@ class Material:
         return effective_youngs(e, nu, e, nu), effective_shear(g, nu, g, nu)
 
     def contact_params(self) -> ContactParams:
-        """The contact kernels' record: E*, G*, c_n, c_t, mu."""
+        """The contact kernels' record: E*, G*, c_n, c_t, mu, mu_r."""
         e_star, g_star = self.pair_constants()
         c_t = self.damping_c if self.tangential_damping else 0.0
         return ContactParams(float(e_star), float(g_star), float(self.damping_c), float(c_t),
-                             float(self.friction))
+                             float(self.friction), float(self.rolling_friction))
 
     def time_step_bounds(self, speed: float) -> dict[str, float]:
         """The stability bounds on dt: Rayleigh time and Hertz contact time at `speed`."""

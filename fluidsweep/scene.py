@@ -118,6 +118,9 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "youngs_modulus": (NUMBER, 66e9, positive, "Young's modulus E, Pa"),
         "poisson_ratio": (NUMBER, 0.25, _poisson, "Poisson ratio"),
         "friction": (NUMBER, 0.29, non_negative, "Coulomb friction coefficient"),
+        "rolling_friction": (NUMBER, 0.0, non_negative,
+                             "rolling friction coefficient mu_r: a constant torque mu_r R* F_n against "
+                             "the contact's rolling (Zhou et al. 1999); 0: none"),
         "restitution": (NUMBER, 0.9, _restitution, "normal coefficient of restitution"),
         "damping": (
             str,
@@ -213,7 +216,7 @@ OPTIONAL_TABLES = ("gas", "parallel")
 # Identity-neutral keys (module docstring, "Scene identity"): "table.key" -> its off value, the value
 # with which the physics is what it was before the key existed. Scene.hash leaves such a key out while
 # it has that value. An off value may never change, and a key already hashed may never be added here.
-NEUTRAL: dict[str, Any] = {}
+NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0}
 
 
 def resolve(data: dict[str, Any]) -> dict[str, Any]:

@@ -7,8 +7,10 @@ tangential spring xi (pair history) belongs to a, and the force on a is F_n n + 
 opposite. The torque on either body is -R n x F_t with its own R (a sphere sliding on a floor comes
 to pure rolling at 5/7 v0: tests/verification/test_verification.py).
 
-The parameters are the records of `fluidsweep.dem.records`: `ContactParams` (E*, G*, c_n, c_t, mu)
-and, in a wet scene, `BridgeParams`. A dry scene runs `pair_forces`, which has no bridge branch and
+The parameters are the records of `fluidsweep.dem.records`: `ContactParams` (E*, G*, c_n, c_t,
+mu, mu_r) and, in a wet scene, `BridgeParams`. With mu_r > 0 every contact, with a particle or a
+wall, also carries the rolling resistance torque (`_add_rolling`); with mu_r = 0 none of it runs.
+A dry scene runs `pair_forces`, which has no bridge branch and
 no bridge column in its history; a wet one runs `pair_forces_wet`.
 """
 
@@ -28,6 +30,7 @@ from fluidsweep.physics.contact import (
     hertz_stiffness,
     mindlin_stiffness,
     normal_force,
+    rolling_torque,
     tangential_damping,
 )
 
@@ -39,7 +42,7 @@ WALL_NAMES = ("x0", "x1", "y0", "y1", "z0", "z1")
 def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, contact):
     """Force on body a of one contact; updates its tangential spring hist[row, 0:3] in place.
 
-    Returns (fx, fy, fz, ftx, fty, ftz): total force and its tangential part.
+    Returns (fx, fy, fz, ftx, fty, ftz, f_n): total force, its tangential part and the normal force.
 
     The Coulomb limit is mu times the total (damped, clipped) normal force, as in LIGGGHTS and MFiX,
     not its elastic part as PHYSICS.md 4 writes: with the elastic part friction is capped low while
@@ -47,7 +50,7 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, co
     oblique sliding impact misses the Coulomb impulse mu (1 + e) v_n by 7 % at e = 0.5
     (tests/verification/test_verification.py::test_oblique_impact_gross_sliding).
     """
-    e_star, g_star, c_n, c_t, mu = contact
+    e_star, g_star, c_n, c_t, mu, _ = contact
     vn = vcx * nx + vcy * ny + vcz * nz
     vtx = vcx - vn * nx
     vty = vcy - vn * ny
@@ -89,7 +92,38 @@ def _contact(nx, ny, nz, alpha, vcx, vcy, vcz, hist, row, r_star, m_star, dt, co
     hist[row, 0] = x0
     hist[row, 1] = x1
     hist[row, 2] = x2
-    return f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz, ftx, fty, ftz
+    return f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz, ftx, fty, ftz, f_n
+
+
+@njit(cache=True)
+def _add_rolling(w, tq, a, b, ra, rb, ma, mb, nx, ny, nz, r_star, f_n, mu_r, dt):
+    """The rolling resistance of a contact (`physics.contact.rolling_torque`): -M on a and +M on b
+    along the part of w_a - w_b normal to n; b < 0 is a wall (at rest, of infinite inertia)."""
+    if b >= 0:
+        rx = w[a, 0] - w[b, 0]
+        ry = w[a, 1] - w[b, 1]
+        rz = w[a, 2] - w[b, 2]
+        inv_inertia = 2.5 / (ma * ra * ra) + 2.5 / (mb * rb * rb)
+    else:
+        rx = w[a, 0]
+        ry = w[a, 1]
+        rz = w[a, 2]
+        inv_inertia = 2.5 / (ma * ra * ra)
+    along = rx * nx + ry * ny + rz * nz
+    rx -= along * nx
+    ry -= along * ny
+    rz -= along * nz
+    w_roll = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if w_roll == 0.0:
+        return
+    scale = rolling_torque(mu_r, r_star, f_n, w_roll, inv_inertia, dt) / w_roll
+    tq[a, 0] -= scale * rx
+    tq[a, 1] -= scale * ry
+    tq[a, 2] -= scale * rz
+    if b >= 0:
+        tq[b, 0] += scale * rx
+        tq[b, 1] += scale * ry
+        tq[b, 2] += scale * rz
 
 
 @njit(cache=True)
@@ -160,10 +194,12 @@ def pair_forces(x, v, w, radius, mass, pairs, hist, f, tq, contact, dt, n_own):
         vcx, vcy, vcz = _contact_velocity(v, w, a, b, ra, rb, nx, ny, nz)
         r_star = ra * rb / sum_r
         m_star = mass[a] * mass[b] / (mass[a] + mass[b])
-        fx, fy, fz, ftx, fty, ftz = _contact(
+        fx, fy, fz, ftx, fty, ftz, f_n = _contact(
             nx, ny, nz, alpha, vcx, vcy, vcz, hist, p, r_star, m_star, dt, contact
         )
         _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz)
+        if contact.mu_r > 0.0:
+            _add_rolling(w, tq, a, b, ra, rb, mass[a], mass[b], nx, ny, nz, r_star, f_n, contact.mu_r, dt)
         if a >= n_own:
             continue
         ratio = alpha / (2.0 * min(ra, rb))
@@ -239,9 +275,12 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, 
         fx = fy = fz = ftx = fty = ftz = 0.0
         if h < 0.0:
             m_star = mass[a] * mass[b] / (mass[a] + mass[b])
-            fx, fy, fz, ftx, fty, ftz = _contact(
+            fx, fy, fz, ftx, fty, ftz, f_nc = _contact(
                 nx, ny, nz, -h, vcx, vcy, vcz, hist, p, ra * rb / sum_r, m_star, dt, contact
             )
+            if contact.mu_r > 0.0:
+                _add_rolling(w, tq, a, b, ra, rb, mass[a], mass[b], nx, ny, nz, ra * rb / sum_r, f_nc,
+                             contact.mu_r, dt)
             ratio = -h / (2.0 * min(ra, rb))
             if counted and ratio > worst:
                 worst = ratio
@@ -275,9 +314,11 @@ def _wall(i, k, alpha, nx, ny, nz, x, v, w, radius, mass, wall_hist, f, tq, cont
     vcx = v[i, 0] + ny * sz - nz * sy
     vcy = v[i, 1] + nz * sx - nx * sz
     vcz = v[i, 2] + nx * sy - ny * sx
-    fx, fy, fz, ftx, fty, ftz = _contact(
+    fx, fy, fz, ftx, fty, ftz, f_n = _contact(
         nx, ny, nz, alpha, vcx, vcy, vcz, wall_hist, 6 * i + k, r, mass[i], dt, contact
     )
+    if contact.mu_r > 0.0:
+        _add_rolling(w, tq, i, -1, r, r, mass[i], mass[i], nx, ny, nz, r, f_n, contact.mu_r, dt)
     f[i, 0] += fx
     f[i, 1] += fy
     f[i, 2] += fz

@@ -16,13 +16,15 @@ import numpy as np
 
 class ContactParams(NamedTuple):
     """The contact laws' constants (PHYSICS.md 2-4): E*, G*, the damping constants c_n and c_t of
-    eta = c sqrt(m* k) and the friction coefficient mu."""
+    eta = c sqrt(m* k), the friction coefficient mu and the rolling friction coefficient mu_r
+    (`physics.contact.rolling_torque`; 0: no rolling resistance)."""
 
     e_star: float
     g_star: float
     c_n: float
     c_t: float
     mu: float
+    mu_r: float
 
 
 class BridgeParams(NamedTuple):

@@ -54,3 +54,17 @@ def coulomb_scale(f_t_trial, mu, f_n):
     if f_t_trial > limit and f_t_trial > 0.0:
         return limit / f_t_trial
     return 1.0
+
+
+@njit(cache=True)
+def rolling_torque(mu_r, r_star, f_n, w_roll, inv_inertia_sum, dt):
+    """Magnitude of the rolling resistance torque of a contact: the constant directional torque
+    M = mu_r R* F_n (Zhou et al. 1999, Physica A 269, 536; LIGGGHTS' "cdt"), against the relative
+    rolling angular velocity, of magnitude w_roll (w_a - w_b less its part along the normal), with
+    F_n >= 0 the contact's normal force. Capped at w_roll / (dt (1/I_a + 1/I_b)), the torque that
+    stops the relative rolling in one step, so that it never reverses it: a pair at rest stays at
+    rest instead of flipping the torque's sign every step. A sphere rolling on a plane then
+    decelerates at 5/7 mu_r g."""
+    m = mu_r * r_star * max(f_n, 0.0)
+    cap = w_roll / (dt * inv_inertia_sum)
+    return m if m < cap else cap

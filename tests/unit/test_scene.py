@@ -440,9 +440,15 @@ def test_hashes_never_change(name):
     assert pinned_scene(name).hash() == PINNED[name]
 
 
+def test_rolling_friction_is_neutral_at_zero():
+    """particles.rolling_friction came after the pins: at 0 the hashes stay, at 0.1 they change."""
+    assert pinned_scene("thesis-bed", {"particles.rolling_friction": 0.0}).hash() == PINNED["thesis-bed"]
+    assert pinned_scene("thesis-bed", {"particles.rolling_friction": 0.1}).hash() != PINNED["thesis-bed"]
+
+
 # The shapes of the opt-in keys to come: (table, key, schema entry, off value, a value that turns it on)
 OPT_IN = [
-    ("particles", "rolling_friction", (NUMBER, 0.0, non_negative, "rolling friction"), 0.0, 0.1),
+    ("liquid", "content", (NUMBER, 0.0, non_negative, "liquid per particle volume"), 0.0, 0.01),
     ("liquid", "conserve", (bool, False, None, "conserve the liquid"), False, True),
     ("particles", "radius_distribution", (str, None, None, "radius distribution"), None, "lognormal"),
 ]

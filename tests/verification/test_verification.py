@@ -297,6 +297,42 @@ def test_slide_to_roll():
     assert -R * s.w[0, 2] == pytest.approx(s.v[0, 0], rel=1e-5)
 
 
+def test_rolling_friction_decelerates_a_rolling_sphere_at_five_sevenths_mu_r_g():
+    """Rolling resistance (particles.rolling_friction, the constant directional torque
+    M = mu_r R F_n of Zhou et al. 1999): a sphere rolling on the floor without slip loses speed at
+    a = mu_r g m R^2 / (I + m R^2) = 5/7 mu_r g (m dv = F_t dt, I dw = (R F_t + M) dt, v = -R w),
+    whatever the friction, since the static friction it needs, 2/7 mu_r m g, is below mu m g; it
+    stops at t = v0 / a and stays at rest (the torque is capped at what stops the rolling in one
+    step, so it never reverses it).
+
+    Tolerances: the deceleration 1e-6 (issue 17 asks 1 %; the torque uses R* = R while the lever
+    arm of the contact force is R - alpha, alpha / R = 3e-6, but the torque balance uses R on both
+    sides as the slide-to-roll test above does, and the normal force is m g within the settled
+    sphere's residual oscillation, 5e-7); at rest after 1.2 v0 / a to 1e-4 v0. Measured: the
+    deceleration within 8e-12 at mu_r 0.1 and 0.02; at rest to 1e-164."""
+    g, v0, mu_r = 9.81, 0.05, 0.1
+    sim = simulation([[2e-3, R, R]], [[0, 0, 0]], box=(20e-3, 3e-3, 2 * R), gravity=g, restitution=0.3,
+                     rolling_friction=mu_r)
+    sim.advance(20000)
+    s = sim.state
+    s.v[0, 0], s.w[0, 2] = v0, -v0 / R  # rolling, no slip
+    a, t0 = 5.0 / 7.0 * mu_r * g, s.time
+    t_stop = v0 / a
+    times, speed = [], []
+    while s.time - t0 < 0.8 * t_stop:
+        sim.advance(200)
+        times.append(s.time - t0)
+        speed.append(s.v[0, 0])
+    times, speed = np.array(times), np.array(speed)
+    rolling = times > 0.05 * t_stop
+    slope = np.polyfit(times[rolling], speed[rolling], 1)[0]
+    assert slope == pytest.approx(-a, rel=1e-6)
+    while s.time - t0 < 1.2 * t_stop:
+        sim.advance(200)
+    assert abs(s.v[0, 0]) < 1e-4 * v0
+    assert abs(s.w[0, 2]) * R < 1e-4 * v0
+
+
 # 6. Oblique impact (DEM-06, Thornton / Maw et al.) -------------------------------------------
 
 
