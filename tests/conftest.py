@@ -11,11 +11,13 @@ The MPI tests never skip: with the `[test]` extra installed the mpich wheel's mp
 what to install (fluidsweep/parallel/launcher.py).
 """
 
+import importlib
 import subprocess
 import sys
 
 import pytest
 
+from fluidsweep.engine import Simulation
 from fluidsweep.parallel.launcher import LauncherError, find_mpiexec, mpiexec_command
 
 
@@ -48,3 +50,25 @@ def mpirun() -> MPIRun:
     except LauncherError as exc:
         pytest.fail(f"the MPI tests need a launcher: {exc}", pytrace=False)
     return MPIRun()
+
+
+@pytest.fixture
+def interrupt_after():
+    """interrupt_after(monkeypatch, step, chunk=300, before=None): make Simulation.advance raise
+    KeyboardInterrupt (as Ctrl-C would) once the state has passed `step`, calling before(sim) first;
+    chunks of `chunk` steps (engine.run.MAX_CHUNK) make it land between two outputs."""
+
+    def patch(monkeypatch, step, chunk=300, before=None):
+        real = Simulation.advance
+
+        def advance(self, nsteps):
+            real(self, nsteps)
+            if self.state.step > step:
+                if before is not None:
+                    before(self)
+                raise KeyboardInterrupt
+
+        monkeypatch.setattr(importlib.import_module("fluidsweep.engine.run"), "MAX_CHUNK", chunk)
+        monkeypatch.setattr(Simulation, "advance", advance)
+
+    return patch

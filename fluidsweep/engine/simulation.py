@@ -269,6 +269,29 @@ def bridge_counts(state: DemState, wet: bool) -> np.ndarray:
     return np.bincount(on.ravel(), minlength=state.n).astype(np.int32)
 
 
+def attach_setup(stepper, scene: Scene, state: DemState | None, gas_state, gas_phase) -> Setup:
+    """What every stepper holds: its Setup and the constants a run reads from it, the state (the
+    pour's when None), the liquid of its phase, the gas (`gas_phase(scene, dt)`, restored from
+    `gas_state` when resumed after the gas start) and zeroed counters of its own steps."""
+    state = state if state is not None else initial_state(scene)
+    stepper.setup = setup = Setup(scene, state)
+    stepper.scene, stepper.material, stepper.liquid = scene, setup.material, setup.liquid
+    stepper.dt, stepper.dt_info, stepper.planar = setup.dt, setup.dt_info, setup.planar
+    stepper.state = state
+    stepper.bridge = setup.bridge_at(state.step)
+    stepper.gas = gas_phase(scene, setup.dt) if "gas" in setup.effects else None
+    if gas_state is not None:  # resumed after the gas had started
+        stepper.gas.restore(gas_state)
+        if state.n and not state.gas_drag.any():  # a checkpoint from before the drag state
+            state.gas_drag = stepper.gas.drag_state(state.x, state.v, state.radius)
+    stepper.rebuilds = 0
+    stepper.max_overlap = 0.0
+    stepper.contacts = 0
+    stepper.bridges_formed = 0  # by this stepper's steps (on K ranks: summed over them at `sync`)
+    stepper.bridges_ruptured = 0
+    return setup
+
+
 class Simulation:
     """One simulation on one rank: the state and the compiled step assembled for the scene's
     effects (a `Stepper`)."""
@@ -277,27 +300,13 @@ class Simulation:
     ranks = 1
 
     def __init__(self, scene: Scene, state: DemState | None = None, gas_state=None):
-        state = state if state is not None else initial_state(scene)
-        self.setup = setup = Setup(scene, state)
-        self.scene, self.material, self.liquid = scene, setup.material, setup.liquid
-        self.dt, self.dt_info, self.planar = setup.dt, setup.dt_info, setup.planar
+        setup = attach_setup(self, scene, state, gas_state, GasPhase)
+        state = self.state
         self.lo, self.hi, self.walls = setup.box.lo, setup.box.hi, setup.box.walls
         self.reach = setup.stepping.reach
         self.contact = setup.contact
-        self.state = state
-        self.bridge = setup.bridge_at(state.step)
-        self.gas = GasPhase(scene, self.dt) if "gas" in setup.effects else None
-        if gas_state is not None:  # resumed after the gas had started
-            self.gas.restore(gas_state)
-            if state.n and not state.gas_drag.any():  # a checkpoint from before the drag state
-                state.gas_drag = self.gas.drag_state(state.x, state.v, state.radius)
         self.inv_mass = 1.0 / state.mass
         self.inv_inertia = 1.0 / state.inertia
-        self.rebuilds = 0
-        self.max_overlap = 0.0
-        self.contacts = 0
-        self.bridges_formed = 0  # by this object's steps
-        self.bridges_ruptured = 0
         if state.step == 0:
             self._prime()
         else:  # resumed: the wall list is a function of the positions at the last build

@@ -31,9 +31,8 @@ from fluidsweep.engine.simulation import (
     OVERLAP_LIMIT,
     Counts,
     RunFailed,
-    Setup,
+    attach_setup,
     failure_message,
-    initial_state,
     schedule,
 )
 from fluidsweep.parallel.gas_phase import SlabGasPhase
@@ -52,23 +51,10 @@ class ParallelSimulation:
         self.comm = comm
         self.root = comm.root
         self.ranks = comm.size
-        state = state if state is not None else initial_state(scene)  # the same on every rank
-        self.setup = setup = Setup(scene, state)
-        self.scene, self.material, self.liquid = scene, setup.material, setup.liquid
-        self.dt, self.dt_info, self.planar = setup.dt, setup.dt_info, setup.planar
+        # the state is the same on every rank
+        setup = attach_setup(self, scene, state, gas_state, lambda s, dt: SlabGasPhase(s, dt, comm))
+        state = self.state
         self.hi = setup.box.hi
-        self.state = state
-        self.bridge = setup.bridge_at(state.step)
-        self.gas = SlabGasPhase(scene, self.dt, comm) if "gas" in setup.effects else None
-        if gas_state is not None:  # resumed after the gas had started
-            self.gas.restore(gas_state)
-            if state.n and not state.gas_drag.any():  # a checkpoint from before the drag state
-                state.gas_drag = self.gas.drag_state(state.x, state.v, state.radius)
-        self.rebuilds = 0
-        self.max_overlap = 0.0
-        self.contacts = 0
-        self.bridges_formed = 0  # by this object's steps, summed over the ranks at `sync`
-        self.bridges_ruptured = 0
         self._local_counts = np.zeros(3)  # contacts (latest), bridges formed, ruptured here
         self._forces = {}  # compute_forces' machine code by (wet, gas on)
         options = {**DEFAULTS, **(scene.get("parallel") or {})}

@@ -1,6 +1,5 @@
 """The run directory (DESIGN.md "Run directory"), resume, atomicity and failure detection."""
 
-import importlib
 import json
 import math
 import os
@@ -22,8 +21,6 @@ from fluidsweep.engine import Simulation, choose_time_step, initial_state
 from fluidsweep.io.checkpoint import read_checkpoint
 from fluidsweep.io.snapshots import SnapshotWriter
 from fluidsweep.materials import Material
-
-RUN_MODULE = importlib.import_module("fluidsweep.engine.run")  # `run` the function hides it
 
 # test-bed (60 spheres, soft): 4 ms of pour and 4 ms of run, an output every 2 ms: five outputs.
 TINY = {"run.settle_time": 0.004, "run.duration": 0.004, "run.output_interval": 0.002}
@@ -256,31 +253,18 @@ def test_summary_is_strict_json_for_a_shallow_bed(tmp_path):
 # ----- resume -----------------------------------------------------------------------------------
 
 
-def interrupt_after(monkeypatch, step, seen):
-    """Make Simulation.advance raise KeyboardInterrupt (as Ctrl-C would) once the state has passed
-    `step`, recording the summary status on disk at that moment; chunks of 300 steps make the
-    interruption land between two outputs."""
-    real = Simulation.advance
-
-    def advance(self, nsteps):
-        real(self, nsteps)
-        if self.state.step > step:
-            seen["status"] = json.loads((seen["dir"] / "summary.json").read_text())["status"]
-            seen["step"] = self.state.step
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(RUN_MODULE, "MAX_CHUNK", 300)
-    monkeypatch.setattr(Simulation, "advance", advance)
-
-
-def test_resume_equals_the_uninterrupted_run(done, tmp_path, monkeypatch):
+def test_resume_equals_the_uninterrupted_run(done, tmp_path, monkeypatch, interrupt_after):
     scene, full = done
     steps, settle = output_steps(full.summary, scene)
     k = steps.index(settle)
     out = tmp_path / "interrupted"
-    seen = {"dir": out}
+    seen = {}
     with monkeypatch.context() as m:
-        interrupt_after(m, (settle + steps[k + 1]) // 2, seen)  # between two outputs, after settling
+        def look(sim):  # the summary on disk at the moment of the interruption
+            seen["status"] = json.loads((out / "summary.json").read_text())["status"]
+            seen["step"] = sim.state.step
+
+        interrupt_after(m, (settle + steps[k + 1]) // 2, before=look)  # between outputs, after settling
         with pytest.raises(KeyboardInterrupt):
             run(scene, out, quiet=True)
     assert seen["status"] == "running"  # while it runs, the summary does not claim success

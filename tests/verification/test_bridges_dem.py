@@ -11,7 +11,6 @@ the force along n on sphere 0 (positive: repulsive) is -f[0, 0] = f[1, 0], and m
 The laws are written out again from PHYSICS.md 3 and 5 (class Laws), not taken from fluidsweep.physics.
 """
 
-import importlib
 import json
 import math
 
@@ -24,8 +23,6 @@ from fluidsweep import Scene, SceneError, run
 from fluidsweep.engine import Simulation
 from fluidsweep.io.checkpoint import read_checkpoint
 from fluidsweep.materials import damping_from_restitution
-
-RUN_MODULE = importlib.import_module("fluidsweep.engine.run")  # `run` the function hides it
 
 R = 5.0e-4
 MID = 0.005  # centre of the 10 mm box
@@ -346,21 +343,7 @@ def test_bridge_survives_neighbour_list_rebuilds():
     assert np.abs(h_moving - h_rest).max() < 1e-13
 
 
-def interrupt_after(monkeypatch, step):
-    """Make Simulation.advance raise KeyboardInterrupt (as Ctrl-C would) once the state has passed
-    `step`; chunks of 300 steps make it land between two outputs (as in tests/end_to_end/test_run.py)."""
-    real = Simulation.advance
-
-    def advance(self, nsteps):
-        real(self, nsteps)
-        if self.state.step > step:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(RUN_MODULE, "MAX_CHUNK", 300)
-    monkeypatch.setattr(Simulation, "advance", advance)
-
-
-def test_wet_resume_equals_the_uninterrupted_run(tmp_path, monkeypatch):
+def test_wet_resume_equals_the_uninterrupted_run(tmp_path, monkeypatch, interrupt_after):
     """test-bed with weak bridges (gamma = 3 mN/m, so some break when spheres bounce), 6 ms of pour
     and 8 ms of run, outputs every 2 ms: interrupted some 600 steps after the output at 12 ms (the
     work since that checkpoint is lost) and resumed, it ends bitwise in the state of the

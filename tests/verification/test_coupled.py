@@ -470,20 +470,6 @@ def test_cells_one_and_a_half_diameters_wide_warn_and_run(tmp_path, simple_repor
 # ----- 5. resume with gas -------------------------------------------------------------------------
 
 
-def interrupt_after(monkeypatch, step):
-    """Make Simulation.advance raise KeyboardInterrupt (as Ctrl-C would) once the state has passed
-    `step`; chunks of 100 steps make it land between two outputs (as in tests/end_to_end/test_run.py)."""
-    real = Simulation.advance
-
-    def advance(self, nsteps):
-        real(self, nsteps)
-        if self.state.step > step:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(RUN_MODULE, "MAX_CHUNK", 100)
-    monkeypatch.setattr(Simulation, "advance", advance)
-
-
 GAS_SUMMARY = ("gas_steps", "gas_iterations_per_step", "gas_steps_not_converged", "void_fraction_floor_hits",
                "pressure_drop_mean_pa", "pressure_drop_std_pa", "pressure_drop_samples")
 
@@ -492,7 +478,7 @@ GAS_SUMMARY = ("gas_steps", "gas_iterations_per_step", "gas_steps_not_converged"
     (10, 500),
     (50, 30),
 ])
-def test_gas_resume_equals_the_uninterrupted_run(tmp_path, monkeypatch, substeps, every):
+def test_gas_resume_equals_the_uninterrupted_run(tmp_path, monkeypatch, interrupt_after, substeps, every):
     """54 spheres fluidised at 1 m/s; 2 ms of settling (gas off), then gas; outputs every `every` DEM
     steps. Interrupted half an output interval after an output at least one gas step past the gas
     start (the work since that checkpoint is lost) and resumed, the run ends bitwise in the state of
@@ -517,7 +503,7 @@ def test_gas_resume_equals_the_uninterrupted_run(tmp_path, monkeypatch, substeps
     checkpoint_step = next((k for k in outputs if substeps - (k - settle) % substeps > every), outputs[0])
     out = tmp_path / "interrupted"
     with monkeypatch.context() as m:
-        interrupt_after(m, checkpoint_step + every // 2)
+        interrupt_after(m, checkpoint_step + every // 2, chunk=100)
         with pytest.raises(KeyboardInterrupt):
             run(scene, out, quiet=True)
     state, _ = read_checkpoint(out / "checkpoint.h5")
