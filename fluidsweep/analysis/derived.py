@@ -26,12 +26,14 @@ from fluidsweep.analysis.umf import eps_mf, umf_from_series
 GAMMA_KEY = "liquid.surface_tension"
 VELOCITY_KEY = "gas.inlet_velocity"
 DRY_THRESHOLD = 0.5  # cohesive when the mixing rate is below half the dry one at the same velocity
+VARIANT = "variant"  # the column of a study's [variants] (sweep.study)
 MEASURED, STUDY_VOIDAGE = "dry_measured", "study_voidage"  # eps_source: where a row's eps came from
 
 
 def swept_columns(frame: pd.DataFrame) -> list[str]:
-    """The swept-parameter columns of a results table (the dotted scene keys)."""
-    return [c for c in frame.columns if "." in c]
+    """The swept-parameter columns of a results table: the study's `variant` where it has
+    [variants], then the dotted scene keys."""
+    return [c for c in frame.columns if c == VARIANT or "." in c]
 
 
 def first_cohesive_bracket(values, cohesive) -> tuple[float | None, float | None]:
@@ -149,7 +151,7 @@ def umf_by_surface_tension(
                 "message_classical": classical["message"],
             }
         )
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows) if rows else pd.DataFrame(columns=["surface_tension"])  # no ok case yet
 
 
 def no_umf(reason: str) -> dict:

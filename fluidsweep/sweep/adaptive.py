@@ -100,8 +100,9 @@ def run_adaptive(
         line.waiting.add(value)
         run.add(case)
 
-    for combo in itertools.product(*(study.sweep[k] for k in others)):
-        line = Line(dict(zip(others, combo, strict=True)), starts, opts)
+    variants = [{"variant": name} for name in study.variant_names()] or [{}]
+    for variant, combo in itertools.product(variants, itertools.product(*(study.sweep[k] for k in others))):
+        line = Line(variant | dict(zip(others, combo, strict=True)), starts, opts)
         lines.append(line)
         for value in sorted(line.waiting):
             submit(line, value)

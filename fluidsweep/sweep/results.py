@@ -1,8 +1,9 @@
 """The rows of `results.parquet` (one per case) and the long `timeseries.parquet`; written, with the
 aggregate tables, by `fluidsweep.sweep.tables.write_tables`.
 
-Column naming: the swept parameters keep their dotted scene names ("particles.friction"); nothing
-else has a dot in its name, so `analysis.derived.swept_columns(frame)` finds them again in any results table.
+Column naming: the swept parameters keep their dotted scene names ("particles.friction"), and a
+study with [variants] has a `variant` column; nothing else has a dot in its name, so
+`analysis.derived.swept_columns(frame)` finds them again in any results table.
 """
 
 from __future__ import annotations

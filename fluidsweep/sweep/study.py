@@ -2,7 +2,11 @@
 
 A study file is TOML data, never executed. It names a base scene, overrides applied to every case
 (`[set]`), the lists whose cartesian product gives the cases (`[sweep]`), how cases run
-(`[execution]`), the numbers' inputs (`[numbers]`) and the SLURM sizes (`[slurm]`). The commands
+(`[execution]`), the numbers' inputs (`[numbers]`) and the SLURM sizes (`[slurm]`). Named
+`[variants]` (each a table of overrides, e.g. `dt-half = { "numerics.dt_safety" = 0.1 }`) multiply
+the cases: every combination of the [sweep] lists runs once as the [set] alone (variant "base")
+and once with each variant's overrides on top, its name in the tables' `variant` column, so one
+study measures what each knob changes against the same base cases. The commands
 that run cases (the MPI launcher, job set-up lines) are site settings (fluidsweep.sweep.site); a
 study naming them is refused unless the user trusts it (`trust_commands`). Every case
 is a fully resolved `Scene`; its identity is `Scene.hash()`, so a case's directory depends only on
@@ -42,7 +46,8 @@ OPTIONS: dict[str, dict[str, tuple]] = {
     },
     "slurm": SLURM,
 }
-TABLES = ("set", *OPTIONS)
+TABLES = ("set", "variants", *OPTIONS)
+BASE = "base"  # the variant of the [set] alone
 COMMANDS = {"mpiexec": "execution", "setup": "slurm"}  # command keys a study may hold only if trusted
 MODES = ("grid", "adaptive")
 
@@ -58,6 +63,21 @@ def _flatten(table: dict, where: str) -> dict[str, Any]:
                 out[f"{key}.{sub}"] = v
         else:
             out[key] = value
+    return out
+
+
+def _variants(table: dict) -> dict[str, dict[str, Any]]:
+    """[variants]: name -> its overrides (dotted scene keys), each checked for its shape."""
+    out = {}
+    for name, overrides in table.items():
+        if name == BASE:
+            raise StudyError(f'[variants] {BASE}: the name "{BASE}" is the [set] alone; choose another')
+        if not isinstance(overrides, dict) or not overrides:
+            raise StudyError(
+                f"[variants] {name} = {overrides!r}: give a table of scene overrides, e.g. "
+                f'{name} = {{ "numerics.dt_safety" = 0.1 }}'
+            )
+        out[name] = _flatten(overrides, f"[variants] {name}")
     return out
 
 
@@ -116,6 +136,7 @@ class Study:
     source: str = ""
     commands: dict[str, Any] = field(default_factory=lambda: {"mpiexec": None, "setup": []})
     slurm_given: dict[str, Any] = field(default_factory=dict)
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @classmethod
     def from_toml(cls, path: str | Path, trust_commands: bool = False) -> Study:
@@ -169,7 +190,9 @@ class Study:
         sweep = {k: v for k, v in raw_sweep.items() if "." in k}
         options = {t: check_options(t, data.get(t, {}) if t != "sweep" else {}) for t in OPTIONS}
         options["sweep"] = check_options("sweep", {k: v for k, v in raw_sweep.items() if "." not in k})
-        study = cls(name, scene, fixed, sweep, options, source, slurm_given=dict(data.get("slurm", {})))
+        variants = _variants(data.get("variants", {}))
+        study = cls(name, scene, fixed, sweep, options, source, slurm_given=dict(data.get("slurm", {})),
+                    variants=variants)
         study._validate()
         if commands:
             study.commands = {
@@ -198,6 +221,17 @@ class Study:
                     Scene.from_toml(self.scene, {**self.fixed, key: value})
                 except SceneError as exc:
                     raise StudyError(f'[sweep] "{key}" value {value!r}: {exc}') from None
+        for name, overrides in self.variants.items():
+            try:
+                Scene.from_toml(self.scene, {**self.fixed, **overrides})
+            except SceneError as exc:
+                raise StudyError(f"[variants] {name}: {exc}") from None
+            for key in overrides:
+                if key in self.sweep:
+                    raise StudyError(
+                        f'[variants] {name}: "{key}" is swept in [sweep]; a variant may set only keys '
+                        "that [sweep] does not"
+                    )
         if mode == "adaptive":
             self._validate_adaptive()
         self.cases()  # every combination resolves, and no two are the same scene
@@ -218,23 +252,37 @@ class Study:
         self.case({k: v[0] for k, v in self.sweep.items()} | {refine: 0.0})  # the dry case must resolve
 
     def case(self, params: dict[str, Any]) -> Case:
-        """The case for swept values `params` (the [set] overrides beneath them)."""
+        """The case for swept values `params` (the [set] overrides beneath them, then the overrides
+        of `params["variant"]` where the study has variants)."""
+        params = dict(params)
+        overrides = dict(self.fixed)
+        if self.variants:
+            params.setdefault("variant", BASE)
+            overrides |= self.variants.get(params["variant"], {})
+        swept = {k: v for k, v in params.items() if k != "variant"}
         try:
-            return Case(dict(params), Scene.from_toml(self.scene, {**self.fixed, **params}))
+            return Case(params, Scene.from_toml(self.scene, {**overrides, **swept}))
         except SceneError as exc:
             shown = ", ".join(f"{k} = {v!r}" for k, v in params.items())
             raise StudyError(f"case {shown}: {exc}") from None
 
+    def variant_names(self) -> list[str]:
+        """"base" and the [variants] in file order; [] for a study without variants."""
+        return [BASE, *self.variants] if self.variants else []
+
     def cases(self) -> list[Case]:
-        """Every combination of the [sweep] lists (in file order), each a resolved case."""
+        """Every combination of the [sweep] lists (in file order), each a resolved case; with
+        [variants], each combination once per variant (base first)."""
         keys = list(self.sweep)
+        names = self.variant_names() or [None]
         cases, seen = [], {}
-        for combo in itertools.product(*(self.sweep[k] for k in keys)):
-            case = self.case(dict(zip(keys, combo, strict=True)))
+        for name, combo in itertools.product(names, itertools.product(*(self.sweep[k] for k in keys))):
+            params = dict(zip(keys, combo, strict=True))
+            case = self.case(params if name is None else {"variant": name, **params})
             if case.case_id in seen:
                 raise StudyError(
                     f"cases {seen[case.case_id]} and {case.params} resolve to the same scene; "
-                    "remove the duplicate value from [sweep]"
+                    "remove the duplicate value from [sweep] (or the variant that changes nothing)"
                 )
             seen[case.case_id] = case.params
             cases.append(case)

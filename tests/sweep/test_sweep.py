@@ -13,7 +13,9 @@ import pytest
 
 from fluidsweep import numbers
 from fluidsweep.analysis.derived import (
+    bed_keys,
     first_cohesive_bracket,
+    line_keys,
     measured_transition,
     mixing_relative_to_dry,
     umf_by_surface_tension,
@@ -61,6 +63,37 @@ def test_changing_one_value_changes_only_the_cases_it_touches(tmp_path):
     assert len(ids_a & ids_b) == 2 and len(ids_b - ids_a) == 2
 
 
+def test_variants_run_every_combination_once_per_variant_over_the_same_base(tmp_path):
+    text = BASE + (
+        '[sweep]\n"particles.friction" = [0.1, 0.2]\n'
+        '[variants]\ndt-half = { "numerics.dt_safety" = 0.1 }\nsoft = { numerics.stiffness_scale = 0.01 }\n'
+    )
+    s = study(tmp_path, text)
+    cases = s.cases()
+    assert [c.params for c in cases] == [
+        {"variant": v, "particles.friction": f} for v in ("base", "dt-half", "soft") for f in (0.1, 0.2)
+    ]
+    overrides = {
+        "base": {}, "dt-half": {"numerics.dt_safety": 0.1}, "soft": {"numerics.stiffness_scale": 0.01}
+    }
+    for c in cases:  # each case is the [set], its variant's overrides and its swept values, nothing else
+        swept = {k: v for k, v in c.params.items() if k != "variant"}
+        given = {"run.duration": 0.005, **overrides[c.params["variant"]], **swept}
+        expected = Scene.from_toml("test-bed", given)
+        assert c.case_id == expected.hash()
+    plain = study(tmp_path, BASE + '[sweep]\n"particles.friction" = [0.1, 0.2]\n', "plain.toml")
+    base_ids = {c.case_id for c in cases if c.params["variant"] == "base"}
+    assert base_ids == {c.case_id for c in plain.cases()}  # the base cases are the study without variants
+
+
+def test_results_lines_and_dry_beds_are_per_variant():
+    frame = pd.DataFrame(
+        {"variant": ["base", "soft"], "liquid.surface_tension": [0.0, 0.0], "velocity": [1, 1]}
+    )
+    assert line_keys(frame) == ["variant", "velocity"]
+    assert bed_keys(frame) == ["variant"]
+
+
 @pytest.mark.parametrize(
     ("text", "message"),
     [
@@ -80,6 +113,11 @@ def test_changing_one_value_changes_only_the_cases_it_touches(tmp_path):
         ('scene = "test-bed"\n[set]\n"gas.inlet_velocity" = -1.0\n"run.duration" = 0.1\n',
          "gas.inlet_velocity"),
         ('scene = "test-bed"\nx = 1 +\n', "not valid TOML"),
+        (BASE + '[variants]\nbase = { "run.seed" = 1 }\n', 'the name "base" is the [set] alone'),
+        (BASE + '[variants]\nv = 0.1\n', "give a table of scene overrides"),
+        (BASE + '[variants]\nv = { "numerics.dt_safetey" = 0.1 }\n', "[variants] v"),
+        (BASE + '[variants]\nv = { "run.seed" = 0 }\n', "changes nothing"),
+        (BASE + '[sweep]\n"run.seed" = [0, 1]\n[variants]\nv = { "run.seed" = 2 }\n', "swept in [sweep]"),
     ],
 )
 def test_study_errors_name_the_key_and_the_fix(tmp_path, text, message):

@@ -272,3 +272,31 @@ def test_a_study_killed_between_cases_keeps_tables_of_its_finished_cases(finishe
     run_study(study, tmp_path, client, runner=runner)
     out, _, _ = finished
     assert raw(tmp_path) == raw(out)
+
+
+def test_a_study_with_variants_has_one_umf_line_and_dry_bed_per_variant(client, tmp_path):
+    """[variants] (sweep.study): the dry and the gamma 1e-2 lines once per variant, each variant's
+    u_mf located on its own cases (the synthetic runner ignores the seed, so both variants have the
+    known hinges) and its change from its own dry line (+30 %, as above)."""
+    data = {
+        "name": "variants-test",
+        "scene": "test-bed",
+        "set": {"run.settle_time": SETTLE, "run.duration": DT_OUT * N_RUN, "run.output_interval": DT_OUT,
+                "gas.startup_time": STARTUP},
+        "sweep": {"liquid.surface_tension": [0.0, 1e-2], "gas.inlet_velocity": list(VELOCITIES)},
+        "variants": {"seed-1": {"run.seed": 1}},
+        "execution": {"retries": 0},
+    }
+    run_study(Study.from_dict(data), tmp_path, client, runner=runner)
+    tables = read(tmp_path)
+    assert sorted(tables["results"]["variant"].value_counts().items()) == [("base", 12), ("seed-1", 12)]
+    umf = tables["umf"].set_index(["variant", "surface_tension"]).sort_index()
+    assert list(umf.index) == [(v, g) for v in ("base", "seed-1") for g in (0.0, 1e-2)]
+    for (variant, gamma), row in umf.iterrows():
+        assert row["u_mf_status"] == "located", (variant, row["message"])
+        assert abs(row["u_mf"] - UMF[gamma]) < 3 * row["u_mf_err"]
+        assert row["cases_ok"] == 6
+    for variant in ("base", "seed-1"):
+        top = umf.loc[(variant, 1e-2)]
+        assert abs(top["change_percent"] - 30.0) < 3 * top["change_percent_err"]
+    assert set(tables["mixing"]["variant"]) == {"base", "seed-1"}
