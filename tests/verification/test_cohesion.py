@@ -9,13 +9,22 @@ pull with one sphere's weight, so at Bo_g = 1 cohesion just starts to act (a hig
 still a collapse); a column that stands keeps every bridge and loses height only by the overlaps
 of its contacts (geometry); the base of a column carries the weight of all the rows above it, so
 a taller column needs a larger Bo_g to stand (studies/cohesion: 12 rows stand from 2, 24 from 7).
+
+With rolling resistance (`--rolling-friction`, mu_r = 0.1, issue 17) `--quick` in the wide box,
+dry and at Bo_g = 1 and 2, two seeds, and the dry column without rolling friction in the same box:
+about 20 s. The dry column then forms a heap clear of the walls, as high as a triangular heap at
+the angle of repose that tests/verification/test_rolling.py measures for a pour, and the wet
+transition stays where it was.
 """
 
 import argparse
 import math
+import shutil
 
+import numpy as np
 import pandas as pd
 import pytest
+from test_rolling import HEAP_ANGLE, HEAP_SCATTER
 
 from fluidsweep.verify import cohesion
 
@@ -23,6 +32,8 @@ COLUMNS, ROWS, TALL = 6, 12, 24
 BONDS = (0.1, 1.0, 2.0, 5.0, 7.0)
 SERIES = dict(cohesion.QUICK, bond=BONDS)
 SEEDS = (0, 1)
+MU_R = cohesion.ROLLING_FRICTION
+ROLLING_BONDS = (1.0, 2.0)
 
 
 def row_step(rows: int) -> float:
@@ -30,16 +41,31 @@ def row_step(rows: int) -> float:
     return 0.5 * math.sqrt(3.0) / (1.0 + (rows - 1) * 0.5 * math.sqrt(3.0))
 
 
-@pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cohesion")
+def run_quick(series: dict, *options: str) -> None:
+    """`fluidsweep verify cohesion --quick OPTIONS` with the quick series `series`."""
     parser = argparse.ArgumentParser()
     cohesion.add_arguments(parser)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(cohesion, "QUICK", SERIES)
-        assert cohesion.main(parser.parse_args(["--quick", "--out", str(out)])) == 0
+        mp.setattr(cohesion, "QUICK", series)
+        assert cohesion.main(parser.parse_args(["--quick", *options])) == 0
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cohesion")
+    run_quick(SERIES, "--out", str(out))
     cases = pd.read_csv(out / "cases.csv")
     return out, {(c.bond, c.seed): c for c in cases.itertuples()}
+
+
+@pytest.fixture(scope="module")
+def rolling(quick, tmp_path_factory):
+    """The rolling series in a folder that holds the quick study's cohesion.csv (its beside table)."""
+    out = tmp_path_factory.mktemp("rolling")
+    shutil.copy(quick[0] / "cohesion.csv", out)
+    run_quick(dict(cohesion.QUICK, bond=ROLLING_BONDS), "--rolling-friction", "--out", str(out))
+    cases = pd.read_csv(out / "rolling_cases.csv")
+    return out, {(c.rolling_friction, c.bond, c.seed): c for c in cases.itertuples()}
 
 
 @pytest.fixture(scope="module")
@@ -126,4 +152,82 @@ def test_tables_and_plot(quick):
     assert cohesion.transition(summary.to_dict("records"), ROWS) == (0.1, 2.0)
     for name in ("cohesion.png", "cohesion.svg", "cohesion.md"):
         assert (out / name).stat().st_size > 0
-    assert "| rows | box (d) | mu_l (Pa s) | gamma (N/m) | Bo_g |" in (out / "cohesion.md").read_text()
+    assert "| rows | box (d) | mu_r | mu_l (Pa s) | gamma (N/m) | Bo_g |" in (out / "cohesion.md").read_text()
+    # without rolling friction the dry deposit spreads to the walls of its box N / 1.2 d wide
+    # (overlapping them by 3e-4 d in the full study); the standing column is far from them
+    assert (summary["rolling_friction"] == 0.0).all()
+    assert summary.loc[summary["bond"] == 0.0, "wall_gap"].item() < 0.01
+    assert summary.loc[summary["bond"] == 7.0, "wall_gap"].item() > 0.25 * cohesion.box_width(COLUMNS, ROWS)
+
+
+# With rolling resistance ---------------------------------------------------------------------------
+
+
+def repose_height(n: int, angle: float) -> float:
+    """Height, in diameters, of a triangular heap of n spheres in a hexagonal monolayer (sqrt(3) / 2
+    d^2 per sphere) whose flanks slope at `angle` degrees: its area h^2 / tan(angle)."""
+    return math.sqrt(n * 0.5 * math.sqrt(3.0) * math.tan(math.radians(angle)))
+
+
+@pytest.mark.parametrize("layers", [12, 24])
+def test_heap_angle_of_a_pyramid(layers):
+    # a hexagonal pyramid of touching spheres has 60 deg flanks; the measure (a triangle of the same
+    # height and section above the first layer) sees the spheres' caps, which depart from the flank
+    # by at most R over its length h: within atan(R / h)
+    r = 0.5
+    rows = np.repeat(np.arange(layers), np.arange(layers, 0, -1))  # layer j holds layers - j spheres
+    i = np.arange(rows.size) - np.searchsorted(rows, rows)  # place in the layer
+    x = np.column_stack([r + 2 * r * i + r * rows, r + math.sqrt(3.0) * r * rows, np.full(rows.size, r)])
+    h = (layers - 1) * math.sqrt(3.0) * r
+    assert cohesion.heap_angle(x, r) == pytest.approx(60.0, abs=math.degrees(math.atan(r / h)))
+    # a single layer has no heap. Two layers are a flat deposit: h = sqrt(3) R, and each of the
+    # layers - 1 spheres of the second has more than half its disc above the first (its centre is
+    # above y = 2R), A > (layers - 1) pi R^2 / 2: tan theta = h^2 / A < 6 / (pi (layers - 1))
+    assert cohesion.heap_angle(x[rows == 0], r) == 0.0
+    flat = math.degrees(math.atan(6.0 / (math.pi * (layers - 1))))
+    assert 0.0 < cohesion.heap_angle(x[rows <= 1], r) < flat
+
+
+def test_rolling_dry_heap_stands_free(rolling):
+    # With mu_r = 0.1 the dry column comes to rest as a heap clear of the walls of a box 40 d per row
+    # wide (in the full study no sphere comes nearer than 149 d to a wall at any Bo_g; 160 d dry). A
+    # pour with mu_r = 0.1 comes to rest at 14.0 deg, seed standard deviation 2.9 (test_rolling.py);
+    # a triangular heap of the column's 72 spheres at that angle is 3.94 d = 0.375 H0 high (the full
+    # study's dry heaps: 0.336 to 0.408 H0, mean 0.361).
+    # The column's collapse is not a pour (it throws spheres out to a skirt and strays), so the
+    # bound is the heap at the pour's angle less 3 standard deviations, 5.3 deg: 0.229 H0. Without
+    # rolling friction the column spreads to a single layer in the same box (0.095 to 0.100 H0 at
+    # 1.5 s, still spreading), and between walls 60 d apart to two rows (0.177 to 0.18 H0): both
+    # below the bound.
+    out, cases = rolling
+    h0 = 1.0 + (ROWS - 1) * 0.5 * math.sqrt(3.0)
+    bound = repose_height(COLUMNS * ROWS, HEAP_ANGLE - 3.0 * HEAP_SCATTER) / h0
+    for seed in SEEDS:
+        dry, flat = cases[MU_R, 0.0, seed], cases[0.0, 0.0, seed]
+        assert dry.at_rest and dry.wall_gap > 0.0
+        assert dry.height_ratio > bound
+        assert dry.heap_angle > 0.0
+        # without rolling friction: still spreading at t_max, a single layer, no heap
+        assert not flat.at_rest
+        assert flat.height_ratio < bound and flat.heap_angle == 0.0
+        assert flat.box == dry.box == cohesion.WIDE_BOX * ROWS
+
+
+def test_rolling_keeps_the_transition(rolling):
+    # Rolling friction resists the rolling of bridged spheres over each other, but the column
+    # stands or falls on its bridges: as without rolling friction, in the full study the 12-row
+    # column collapses up to Bo_g = 1.5 (0.39 H0, bridges broken, every seed) and stands from 2.
+    # The quick case checks 1 (0.395 +/- 0.02 H0 in the full study) and 2.
+    out, cases = rolling
+    for seed in SEEDS:
+        wet = cases[MU_R, 1.0, seed]
+        assert wet.at_rest and wet.wall_gap > 0.0
+        assert wet.height_ratio < 0.5 and wet.bridges_final < wet.bridges_initial
+        standing(cases[MU_R, 2.0, seed], ROWS)
+    summary = pd.read_csv(out / "rolling.csv").to_dict("records")
+    assert cohesion.transition(summary, ROWS, rolling_friction=MU_R)[1] == 2.0
+    text = (out / "rolling.md").read_text()
+    assert "## Beside the study without rolling friction" in text
+    assert "| rows | Bo_g | H/H0, no rolling | H/H0, rolling |" in text
+    for name in ("rolling.png", "rolling.svg"):
+        assert (out / name).stat().st_size > 0
