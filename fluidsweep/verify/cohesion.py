@@ -471,13 +471,21 @@ def report(summary: list[dict], cfg: dict, total: float, reference: list[dict] |
     return "\n".join(lines)
 
 
+def _rolling_friction(text: str) -> float:
+    mu_r = float(text)
+    if not mu_r >= 0.0:
+        raise argparse.ArgumentTypeError(f"mu_r must be 0 (none) or positive, got {text}")
+    return mu_r
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="bench-results/cohesion",
                         help="folder for the CSV, markdown and plot")
     parser.add_argument("--quick", action="store_true",
                         help="one 6 x 12 column, dry and Bo_g 0.1 and 10, two seeds (for tests)")
     parser.add_argument("--seeds", type=int, help=f"seeds per case (default {FULL['seeds']})")
-    parser.add_argument("--rolling-friction", type=float, nargs="?", const=ROLLING_FRICTION, default=0.0,
+    parser.add_argument("--rolling-friction", type=_rolling_friction, nargs="?", const=ROLLING_FRICTION,
+                        default=0.0,
                         metavar="MU_R",
                         help=f"the series with rolling friction MU_R (without a value {ROLLING_FRICTION:g}) "
                              f"in a box {WIDE_BOX} d per row wide, plus the dry column without it in the "

@@ -231,3 +231,14 @@ def test_rolling_keeps_the_transition(rolling):
     assert "| rows | Bo_g | H/H0, no rolling | H/H0, rolling |" in text
     for name in ("rolling.png", "rolling.svg"):
         assert (out / name).stat().st_size > 0
+
+
+def test_rolling_friction_option():
+    # no value: the pour's mu_r; none given: today's study; a negative mu_r is refused by name
+    parser = argparse.ArgumentParser()
+    cohesion.add_arguments(parser)
+    assert parser.parse_args([]).rolling_friction == 0.0
+    assert parser.parse_args(["--rolling-friction"]).rolling_friction == MU_R == 0.1
+    assert parser.parse_args(["--rolling-friction", "0.2"]).rolling_friction == 0.2
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--rolling-friction", "-0.1"])
