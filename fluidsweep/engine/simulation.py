@@ -269,6 +269,15 @@ def bridge_counts(state: DemState, wet: bool) -> np.ndarray:
     return np.bincount(on.ravel(), minlength=state.n).astype(np.int32)
 
 
+def _history_columns(hist: np.ndarray, width: int) -> np.ndarray:
+    """The pair history with `width` columns: the tangential spring (columns 0-2) kept, the bridge
+    column (3) added empty (dry -> wet: no bridge until the pair touches) or dropped (wet -> dry)."""
+    out = np.zeros((len(hist), width))
+    k = min(width, hist.shape[1])
+    out[:, :k] = hist[:, :k]
+    return out
+
+
 def attach_setup(stepper, scene: Scene, state: DemState | None, gas_state, gas_phase) -> Setup:
     """What every stepper holds: its Setup and the constants a run reads from it, the state (the
     pour's when None), the liquid of its phase, the gas (`gas_phase(scene, dt)`, restored from
@@ -277,6 +286,8 @@ def attach_setup(stepper, scene: Scene, state: DemState | None, gas_state, gas_p
     stepper.setup = setup = Setup(scene, state)
     stepper.scene, stepper.material, stepper.liquid = scene, setup.material, setup.liquid
     stepper.dt, stepper.dt_info, stepper.planar = setup.dt, setup.dt_info, setup.planar
+    if state.hist.shape[1] != setup.hist_width:  # a state of a dry scene going on wet, or back
+        state.hist = _history_columns(state.hist, setup.hist_width)
     stepper.state = state
     stepper.bridge = setup.bridge_at(state.step)
     stepper.gas = gas_phase(scene, setup.dt) if "gas" in setup.effects else None

@@ -20,3 +20,22 @@ def test_quick_coupled_bench(tmp_path):
     base, _ = settled("bed-600", quick=True)
     scene = variant_scene(base, {"velocity": 1.2, "cells": [10, 64]}, "piso", "auto")
     assert rows.loc["piso", "substeps"] == choose_substeps(scene, Simulation(scene).dt)[0]
+
+
+def test_quick_coupled_bench_wet_and_on_two_ranks(tmp_path, mpirun):
+    """--wet adds a wet variant of each algorithm (its bridges form at the gas start, in the untimed
+    startup), --ranks 1 2 times every variant also on 2 ranks under mpiexec from the same start."""
+    argv = ["bench", "coupled", "--quick", "--algorithms", "piso", "--wet", "0.01", "--ranks", "1", "2",
+            "--rounds", "1", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    rows = pd.read_csv(tmp_path / "coupled.csv")
+    assert list(zip(rows["variant"], rows["ranks"], strict=True)) == [
+        (v, k) for k in (1, 2) for v in ("dem", "piso", "piso wet 0.01")
+    ]
+    assert (rows["wall_per_sim_s"] > 0).all()
+    assert (rows.loc[rows["variant"] == "dem", "ratio_to_dem"] == 1.0).all()
+    assert (rows.loc[rows["ranks"] == 1, "speedup"] == 1.0).all()
+    from fluidsweep.scene import Scene
+
+    wet = Scene.from_toml(tmp_path / "work-bed-600" / "piso-wet-0.01.toml")
+    assert wet["liquid"]["surface_tension"] == 0.01 and wet["liquid"]["added_at"] == "gas"

@@ -101,3 +101,22 @@ def test_two_ranks_repeat_the_serial_gas_start(runs, tmp_path, mpirun):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     mpi = json.loads((tmp_path / "mpi" / "summary.json").read_text())
     assert mpi["bridges_formed"] == runs["gas"].summary["bridges_formed"]
+
+
+def test_a_dry_state_goes_on_wet_with_no_bridge_until_contact(runs):
+    """A resumed dry state (3 history columns) in a wet scene gets an empty bridge column: the run is
+    the one from the same state with that column written out by hand, bit for bit (before, the wet
+    kernel read a fourth column that was not there)."""
+    from fluidsweep.engine import Simulation
+
+    state, _ = read_checkpoint(runs["dry"].path / "checkpoint.h5")
+    assert state.step > 0 and state.hist.shape[1] == 3
+    by_hand, _ = read_checkpoint(runs["dry"].path / "checkpoint.h5")
+    by_hand.hist = np.hstack([by_hand.hist, np.zeros((len(by_hand.hist), 1))])
+    wet = scene(**{"run.settle_time": 0.0})
+    a, b = Simulation(wet, state), Simulation(wet, by_hand)
+    assert a.state.hist.shape[1] == 4
+    a.advance(400)
+    b.advance(400)
+    assert np.array_equal(a.state.x, b.state.x) and np.array_equal(a.state.hist, b.state.hist)
+    assert a.bridges_formed > 0  # the touching pairs bridge as they come into contact
