@@ -12,9 +12,9 @@ a taller column needs a larger Bo_g to stand (studies/cohesion: 12 rows stand fr
 
 With rolling resistance (`--rolling-friction`, mu_r = 0.1, issue 17) `--quick` in the wide box,
 dry and at Bo_g = 1 and 2, two seeds, and the dry column without rolling friction in the same box:
-about 20 s. The dry column then forms a heap clear of the walls, as high as a triangular heap at
-the angle of repose that tests/verification/test_rolling.py measures for a pour, and the wet
-transition stays where it was.
+about 12 s more (CPU time; 16 s before it, 28 s with it). The dry column then forms a heap clear
+of the walls, as high as a triangular heap at the angle of repose that
+tests/verification/test_rolling.py measures for a pour, and the wet transition stays where it was.
 """
 
 import argparse
