@@ -20,7 +20,8 @@ BENCHES = {
         "time per neighbour search against N (thesis Fig 3.3)",
     ),
     "dem": ("dem", "particle-steps per second of dry Hertz-Mindlin beds, beside LIGGGHTS"),
-    "effects": ("effects", "cost of a DEM step dry, with the bridge code off, wet, with rolling resistance"),
+    "effects": ("effects", "cost of a DEM step dry, with the bridge code off, wet, with rolling resistance, "
+                "with a conserved liquid"),
     "coupled": ("coupled", "wall time per simulated second with the gas (SIMPLE, PISO) against DEM alone"),
     "scaling": ("scaling", "strong scaling of a fluidised bed on 1 and 2 MPI ranks; bytes per step"),
 }

@@ -99,6 +99,11 @@ def _bridge_volume(v):
     return None if 0 < v <= 0.1 else "must lie in (0, 0.1]: small pendular bridges (the Mikami fit)"
 
 
+def _content(v):
+    return None if 0 <= v <= 0.1 else ("must lie in [0, 0.1]: the liquid per particle over its volume "
+                                       "(pendular: a small fraction of the solid)")
+
+
 def _contact_angle(v):
     return None if 0 <= v < 0.5 * math.pi else "must lie in [0, pi/2) radians (wetting liquid)"
 
@@ -166,6 +171,13 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "added_at": (str, "start", choice("start", "gas"),
                      '"start": wet from t = 0; "gas": poured and settled dry, bridged at the gas '
                      "start at every pair within S_o of contact"),
+        "conserve": (bool, False, None,
+                     "each particle carries its liquid (liquid.content): a bridge forming at contact "
+                     "takes the film of the facing caps of both surfaces, up to bridge_volume R^3, "
+                     "and gives it back half to each at rupture (README, Conserved liquid); false: "
+                     "every bridge has the fixed volume bridge_volume R^3"),
+        "content": (NUMBER, 0.0, _content,
+                    "with conserve: each particle's liquid at the start over its own volume"),
     },
     "numerics": {
         "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
@@ -216,7 +228,7 @@ OPTIONAL_TABLES = ("gas", "parallel")
 # Identity-neutral keys (module docstring, "Scene identity"): "table.key" -> its off value, the value
 # with which the physics is what it was before the key existed. Scene.hash leaves such a key out while
 # it has that value. An off value may never change, and a key already hashed may never be added here.
-NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0}
+NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0, "liquid.conserve": False, "liquid.content": 0.0}
 
 
 def resolve(data: dict[str, Any]) -> dict[str, Any]:
@@ -262,6 +274,7 @@ def _check_consistency(s: dict[str, Any]) -> None:
             raise SceneError(
                 f"particles.velocities has {len(vel)} rows for {len(pos)} positions; give one each"
             )
+    _check_liquid(s["liquid"])
     gas = s.get("gas")
     if gas is not None and gas["cells"] is None:
         nx = max(2, math.floor(d["width"] / (6.0 * radius)))  # cells at least 3 diameters wide
@@ -269,6 +282,17 @@ def _check_consistency(s: dict[str, Any]) -> None:
     if r["output_interval"] is None:
         total = r["settle_time"] + r["duration"]
         r["output_interval"] = total / 20 if total > 0 else 1.0
+
+
+def _check_liquid(q: dict[str, Any]) -> None:
+    """The conserved liquid's keys need a liquid, and liquid.content needs conserve."""
+    if q["conserve"] and q["surface_tension"] == 0:
+        raise SceneError("liquid.conserve = true needs a liquid: give the [liquid] table a "
+                         "surface_tension > 0 (without one the scene is dry and holds no liquid)")
+    if q["content"] > 0 and not q["conserve"]:
+        raise SceneError(f"liquid.content = {q['content']!r}: only a conserved liquid is carried by the "
+                         "particles; set liquid.conserve = true (or leave content out and give "
+                         "liquid.bridge_volume, the fixed bridge volume)")
 
 
 def _check_positions(pos, radius, d) -> None:
@@ -446,6 +470,8 @@ class Scene:
             out.append("dem")
             if self.data["liquid"]["surface_tension"] > 0:
                 out.append("bridges")
+                if self.data["liquid"]["conserve"]:
+                    out.append("conserved_liquid")
         if "gas" in self.data:
             out.append("gas")
         return tuple(out)
@@ -454,13 +480,17 @@ class Scene:
     def warnings(self) -> list[str]:
         """Cautions about a runnable scene, for the user to read (PHYSICS.md 5)."""
         q = self.data["liquid"]
+        out = []
         if "bridges" in self.effects and q["contact_angle"] > 0:
-            return [f"liquid.contact_angle = {q['contact_angle']:g} rad: the theta^2 term of the "
-                    "capillary fit's B (Mikami et al. 1998, as printed in the thesis) may be "
-                    "mistranscribed; with it the force at contact grows with theta for Vhat below "
-                    "about 0.06, above Fisher's limit 2 pi R gamma. Check it before trusting a "
-                    "contact angle > 0"]
-        return []
+            out.append(f"liquid.contact_angle = {q['contact_angle']:g} rad: the theta^2 term of the "
+                       "capillary fit's B (Mikami et al. 1998, as printed in the thesis) may be "
+                       "mistranscribed; with it the force at contact grows with theta for Vhat below "
+                       "about 0.06, above Fisher's limit 2 pi R gamma. Check it before trusting a "
+                       "contact angle > 0")
+        if "conserved_liquid" in self.effects and q["content"] == 0:
+            out.append("liquid.conserve = true with liquid.content = 0: no particle holds liquid, so "
+                       "no bridge forms; give liquid.content > 0")
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return _thaw(self.data)

@@ -10,7 +10,10 @@ from the same packed bed, where most pairs touch. From there each variant runs `
   + h_c + skin); bridges form at every contact of the settled bed in the first step;
 - rolling: dry with particles.rolling_friction = 0.1 (the rolling torque at every contact, pairs
   and walls); dry itself is rolling off (mu_r = 0: the torque's code is skipped at each contact);
-- wet+rolling: wet with rolling_friction = 0.1 (the torque at the bridged pairs that touch).
+- wet+rolling: wet with rolling_friction = 0.1 (the torque at the bridged pairs that touch);
+- conserved: wet with a conserved liquid (liquid.conserve, content 0.005: each bridge drawn from
+  its particles' liquid, its own volume and constants kept in ten history columns); wet itself
+  is the conserved liquid off.
 Variants are timed in interleaved rounds (dry, off, wet, ...; off, wet, ..., dry; ...), each from
 a fresh `Simulation` whose JIT compilation happens before the clock starts; the table gives the
 median over the rounds and its ratio to dry, with the rounds' spread (of the wall time) as the
@@ -45,6 +48,7 @@ VARIANTS = {
     "wet": {"liquid.surface_tension": 0.07},
     "rolling": ROLLING,
     "wet+rolling": {"liquid.surface_tension": 0.07, **ROLLING},
+    "conserved": {"liquid.surface_tension": 0.07, "liquid.conserve": True, "liquid.content": 0.005},
 }
 
 

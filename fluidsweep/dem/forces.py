@@ -20,6 +20,8 @@ import numpy as np
 from numba import njit
 
 from fluidsweep.physics.bridges import (
+    bridge_constants,
+    bridge_draws,
     capillary_fit_at_contact,
     capillary_force_at_contact,
     capillary_force_fit,
@@ -38,6 +40,10 @@ from fluidsweep.physics.contact import (
 
 # The six walls, as (axis, side): side 0 is the plane at the low corner, 1 at the high corner.
 WALL_NAMES = ("x0", "x1", "y0", "y1", "z0", "z1")
+# The pair history's columns: 0-2 the tangential spring; wet, 3 the bridge flag; with a conserved
+# liquid (`records.Film`) also 4 the bridge's volume V (m^3), 5 its rupture distance h_c (m), 6-8
+# the Mikami fit's A, B, C and 9 Fhat(0) at its own Vhat (`physics.bridges.bridge_constants`).
+HIST_DRY, HIST_WET, HIST_CONSERVED = 3, 4, 10
 
 
 @njit(cache=True)
@@ -244,7 +250,7 @@ def _floored(r_bridge, mu_l, s_o):
 
 
 @njit(cache=True)
-def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, dt, n_own):
+def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, film, dt, n_own):
     """Contact plus liquid-bridge forces of every pair (PHYSICS.md 5); hist[p, 3] = 1 marks a bridge.
 
     A bridge forms when the pair touches (separation h <= 0), never with a wall, and lasts while
@@ -261,6 +267,13 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, 
     end of the step (`_lubrication`): Crank-Nicolson for the pair, so the lubrication loss is
     second order in dt.
     `bridge` is `Liquid.bridge_params()`, a `records.BridgeParams`.
+
+    With a conserved liquid (`film` a `records.Film`, else None: pruned at compile time) each
+    bridge has its own volume, drawn from both particles' liquid when it forms (`_form_bridge`; a
+    pair with no liquid between them forms none and stays a dry contact) and given back half to
+    each at rupture; its rupture distance and fit coefficients (columns 4-9, `HIST_CONSERVED`) are
+    computed once then, and the step's draws and returns reach the particles after the loops
+    (`settle_film`).
 
     The cost (bench effects): an overlapping pair's capillary force is the fit's contact value, one
     product of the constant exp(B) + C computed before the loop, and with the factor 0 (the
@@ -308,13 +321,27 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, 
         r_star = ra * rb / sum_r
         r_bridge = 2.0 * r_star  # bridge_radius(ra, rb), bit for bit
         counted = a < n_own
-        if bridged and h > hc_factor * r_bridge:
-            hist[p, 3] = 0.0
-            ruptured += counted
-            continue
-        if not bridged:
+        liquidless = False  # a conserved liquid's pair that has none: a dry contact
+        if bridged:
+            if film is not None:
+                h_c = hist[p, 5]
+            else:
+                h_c = hc_factor * r_bridge
+            if h > h_c:
+                hist[p, 3] = 0.0
+                ruptured += counted
+                if film is not None:
+                    _rupture_bridge(film, hist, p, a, b)
+                continue
+        elif film is None:
             hist[p, 3] = 1.0
             formed += counted
+        elif _form_bridge(film, hist, p, a, b, ra, rb, r_bridge):
+            formed += counted
+        else:
+            liquidless = True
+            if h >= 0.0:
+                continue
         inv = 1.0 / dist
         nx = dx * inv
         ny = dy * inv
@@ -334,7 +361,13 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, 
                 worst = ratio
                 who = a
             contacts += counted
-            f_n = -capillary_force_at_contact(r_bridge, gamma, fit_contact)
+            if liquidless:
+                _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, fx, fy, fz, ftx, fty, ftz)
+                continue
+            if film is not None:
+                f_n = -capillary_force_at_contact(r_bridge, gamma, hist[p, 9])
+            else:
+                f_n = -capillary_force_at_contact(r_bridge, gamma, fit_contact)
             lx = ly = lz = 0.0
             if in_contact != 0.0:
                 if r_bridge != r_floor:
@@ -353,10 +386,59 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, 
                     r_floor, c_t_floor, c_n_floor = _floored(r_bridge, mu_l, s_o)
                 c_t, c_n = c_t_floor, c_n_floor
             lx, ly, lz, damper = _lubrication(c_t, c_n, vcx, vcy, vcz, vn, nx, ny, nz, m_pair, dt)
-            f_n = -capillary_force_fit(h, r_bridge, gamma, fa, fb, fc) - damper
+            if film is not None:
+                f_c = capillary_force_fit(h, r_bridge, gamma, hist[p, 6], hist[p, 7], hist[p, 8])
+            else:
+                f_c = capillary_force_fit(h, r_bridge, gamma, fa, fb, fc)
+            f_n = -f_c - damper
             _add_pair(f, tq, a, b, ra, rb, nx, ny, nz, f_n * nx + lx, f_n * ny + ly, f_n * nz + lz,
                       lx, ly, lz)
     return worst, who, contacts, formed, ruptured
+
+
+@njit(cache=True)
+def _form_bridge(film, hist, p, a, b, ra, rb, r_bridge):
+    """Form pair p's bridge from the liquid a and b carried at the start of the step
+    (`physics.bridges.bridge_draws`, at most liquid.bridge_volume R^3) and keep its volume, rupture
+    distance and fit coefficients in hist[p, 4:10]; the draws go to film.change. False (nothing
+    formed) where the pair has no liquid."""
+    da, db = bridge_draws(film.liquid[a], film.liquid[b], ra, rb, film.max_volume * r_bridge ** 3)
+    volume = da + db
+    if volume <= 0.0:
+        return False
+    h_c, fa, fb, fc, fit_contact = bridge_constants(volume, r_bridge, film.contact_angle)
+    hist[p, 3] = 1.0
+    hist[p, 4] = volume
+    hist[p, 5] = h_c
+    hist[p, 6] = fa
+    hist[p, 7] = fb
+    hist[p, 8] = fc
+    hist[p, 9] = fit_contact
+    film.change[a] -= da
+    film.change[b] -= db
+    return True
+
+
+@njit(cache=True)
+def _rupture_bridge(film, hist, p, a, b):
+    """Pair p's bridge has ruptured: half its liquid back to each particle (the even split of
+    LIGGGHTS and of Mani et al. 2015), its columns cleared."""
+    half = 0.5 * hist[p, 4]
+    film.change[a] += half
+    film.change[b] += half
+    for k in range(3, hist.shape[1]):
+        hist[p, k] = 0.0
+
+
+@njit(cache=True)
+def settle_film(film, n_own):
+    """The step's draws and returns (film.change) into the owned particles' liquid, then cleared:
+    after every pair and wall of the step, so that each bridge drew on the liquid of the step's
+    start, whatever the order of the pairs or the number of ranks."""
+    liquid, change = film.liquid, film.change
+    for i in range(n_own):
+        liquid[i] += change[i]
+    change[:] = 0.0
 
 
 @njit(cache=True)
@@ -443,12 +525,28 @@ def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cont
     return worst, who, contacts
 
 
-def form_bridges(x, radius, pairs, hist, tolerance, n_own) -> int:
+def form_bridges(x, radius, pairs, hist, tolerance, n_own, film=None) -> int:
     """Bridge (hist[p, 3] = 1) every listed pair whose surface separation h = |x_a - x_b| - R_a - R_b
-    is at most `tolerance`: the liquid added to a bed at rest (liquid.added_at = "gas").
+    is at most `tolerance`: the liquid added to a bed at rest (liquid.added_at = "gas"); with a
+    conserved liquid (`film`) each from the liquid the particles hold now, as `pair_forces_wet`
+    forms them, and only where there is some.
     Returns the bridges formed, counted over owned first particles as in `pair_forces_wet`."""
     d = x[pairs[:, 0]] - x[pairs[:, 1]]
     h = np.sqrt((d * d).sum(axis=1)) - radius[pairs[:, 0]] - radius[pairs[:, 1]]
     new = (h <= tolerance) & (hist[:, 3] == 0.0)
-    hist[new, 3] = 1.0
-    return int(np.count_nonzero(new & (pairs[:, 0] < n_own)))
+    if film is None:
+        hist[new, 3] = 1.0
+        return int(np.count_nonzero(new & (pairs[:, 0] < n_own)))
+    return _form_bridges_conserved(radius, pairs, hist, np.nonzero(new)[0], film, n_own)
+
+
+@njit(cache=True)
+def _form_bridges_conserved(radius, pairs, hist, rows, film, n_own):
+    formed = 0
+    for p in rows:
+        a, b = pairs[p, 0], pairs[p, 1]
+        ra, rb = radius[a], radius[b]
+        if _form_bridge(film, hist, p, a, b, ra, rb, 2.0 * (ra * rb / (ra + rb))):
+            formed += a < n_own
+    settle_film(film, n_own)
+    return formed

@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from fluidsweep.coupling.exchange import frozen_gas_forces
-from fluidsweep.dem.forces import pair_forces, pair_forces_wet, wall_candidates, wall_forces
+from fluidsweep.dem.forces import pair_forces, pair_forces_wet, settle_film, wall_candidates, wall_forces
 from fluidsweep.dem.neighbors import build_pairs, carry_history
 from fluidsweep.dem.records import Lists
 
@@ -68,11 +68,13 @@ def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_bui
 
 
 @njit(cache=True)
-def compute_forces(p, lists, box, contact, bridge, drag, dt, n_own):
+def compute_forces(p, lists, box, contact, bridge, drag, film, dt, n_own):
     """Gravity plus the contact forces on the particles `p` (a `records.Particles`) of the pairs
     and walls of `lists`; the liquid bridges' forces unless `bridge` is OFF (None); the gas's drag
     and pressure-gradient forces (eq 2-20) from `drag`, the owned particles' drag state of the last
-    gas step (`exchange.drag_state`), unless it is OFF (None). Both tests are resolved at compile
+    gas step (`exchange.drag_state`), unless it is OFF (None); with a conserved liquid (`film` a
+    `records.Film`, else None) the bridges' liquid drawn and returned, settled into the owned
+    particles after the pairs and walls (`forces.settle_film`). The tests are resolved at compile
     time. Particles from n_own on are ghosts (copies of another rank's): they take part in pairs,
     but no wall or gas force is computed for them.
 
@@ -86,12 +88,14 @@ def compute_forces(p, lists, box, contact, bridge, drag, dt, n_own):
     formed = ruptured = 0
     if bridge is not None:
         worst_p, who_p, n_p, formed, ruptured = pair_forces_wet(
-            x, v, w, radius, mass, lists.pairs, lists.hist, f, tq, contact, bridge, dt, n_own)
+            x, v, w, radius, mass, lists.pairs, lists.hist, f, tq, contact, bridge, film, dt, n_own)
     else:
         worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, lists.pairs, lists.hist, f, tq, contact, dt,
                                           n_own)
     worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, p.wall_hist, lists.wall_list, box.lo, box.hi, f,
                                       tq, contact, dt)
+    if film is not None:
+        settle_film(film, n_own)
     if drag is not None:
         frozen_gas_forces(v[:n_own], radius[:n_own], drag[:n_own], f[:n_own])
     if worst_w > worst_p:
@@ -100,7 +104,7 @@ def compute_forces(p, lists, box, contact, bridge, drag, dt, n_own):
 
 
 @njit(cache=True)
-def advance(p, lists, box, stepping, contact, bridge, drag, nsteps):
+def advance(p, lists, box, stepping, contact, bridge, drag, film, nsteps):
     """Run up to nsteps velocity-Verlet steps of the particles `p`; stops early at the first failure.
 
     The pair list holds the pairs closer than R_a + R_b + reach (reach = skin, plus the rupture
@@ -127,7 +131,7 @@ def advance(p, lists, box, stepping, contact, bridge, drag, nsteps):
             lists = Lists(pairs, hist, wall_candidates(x, radius, box.walls, lo, hi, stepping.skin))
             x_build[:] = x
             rebuilds += 1
-        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, dt,
+        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, film, dt,
                                                            x.shape[0])
         formed += new
         ruptured += broken

@@ -41,6 +41,20 @@ class BridgeParams(NamedTuple):
     contact_lubrication: float
 
 
+class Film(NamedTuple):
+    """The conserved liquid (liquid.conserve, PHYSICS.md 5 and README "Conserved liquid"): each
+    particle's free liquid volume (m^3; on a slab the owned particles', then the ghosts', which
+    the step's refresh keeps current) and the step's draws and returns, summed per particle in
+    pair order and added to the owned particles' liquid after the pair and wall loops, so that
+    every bridge forming in a step draws on the liquid the particles had at its start. Its
+    constants: the contact angle and the largest bridge volume over R^3 (liquid.bridge_volume)."""
+
+    liquid: np.ndarray  # (n,)
+    change: np.ndarray  # (n,) zero between steps
+    contact_angle: float
+    max_volume: float
+
+
 class GasCoupling(NamedTuple):
     """What the drag state of a particle is computed with (eq 2-20): the cell sizes, the gas's
     density and viscosity and the drag law's index in `physics.drag.DRAG_LAWS`."""
@@ -99,5 +113,5 @@ class Stepping(NamedTuple):
     overlap_limit: float
 
 
-for _record in (ContactParams, BridgeParams, GasCoupling, Particles):
+for _record in (ContactParams, BridgeParams, Film, GasCoupling, Particles):
     _record.OFF = None  # the effect (or, for Particles, the DEM) is not in the scene

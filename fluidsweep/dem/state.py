@@ -22,19 +22,23 @@ class DemState:
     color: np.ndarray  # int8 (n,): 0 left of x = W/2, 1 right, set when the gas starts
     wall_hist: np.ndarray  # (n, 6, 3) tangential springs against the six walls
     pairs: np.ndarray  # int32 (p, 2) Verlet list, ids[a] < ids[b]
-    hist: np.ndarray  # (p, 3) tangential spring of each pair
+    hist: np.ndarray  # (p, 3) tangential spring of each pair (wet: 4 or 10 columns, dem.forces)
     x_build: np.ndarray  # (n, 3) positions at the last list build
     f: np.ndarray  # (n, 3) force at the current positions
     tq: np.ndarray  # (n, 3) torque
     # (n, 5) the gas's grip on each particle since the last gas step: K, u_x, dp/dx, u_y, dp/dy
     # (coupling.exchange.drag_state); zeros before the gas starts
     gas_drag: np.ndarray | None = None
+    # (n,) each particle's free liquid, m^3, with liquid.conserve (records.Film); zeros otherwise
+    liquid: np.ndarray | None = None
     step: int = 0
     time: float = 0.0
 
     def __post_init__(self):
         if self.gas_drag is None:
             self.gas_drag = np.zeros((len(self.ids), 5))
+        if self.liquid is None:
+            self.liquid = np.zeros(len(self.ids))
 
     @classmethod
     def new(cls, x, v, radius, density) -> DemState:

@@ -17,7 +17,7 @@ from fluidsweep.analysis.mixing import (
     random_intensity,
     segregation_intensity,
 )
-from fluidsweep.engine.simulation import Stepper, kinetic_energy
+from fluidsweep.engine.simulation import Stepper, kinetic_energy, liquid_volume_total
 
 
 def versions() -> dict:
@@ -68,6 +68,8 @@ def row(sim: Stepper, phase: str, max_overlap: float, coloured: bool) -> dict:
     }
     if sim.liquid is not None:
         out["n_bridges"] = int(np.count_nonzero(s.hist[:, 3]))
+    if sim.setup.conserve:
+        out["liquid_volume_total"] = liquid_volume_total(s)
     if sim.gas is not None:
         out["pressure_drop_pa"] = sim.gas.pressure_drop()
         out["gas_iterations"] = sim.gas.state.last_iterations if sim.gas.active else 0

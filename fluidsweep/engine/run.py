@@ -23,7 +23,15 @@ import pandas as pd
 
 from fluidsweep.analysis.bed import packing_fraction
 from fluidsweep.engine.record import describe, gas_counters, mixing_summary, pressure_summary, row, versions
-from fluidsweep.engine.simulation import RunFailed, Simulation, Stepper, bridge_counts, initial_state, warm_up
+from fluidsweep.engine.simulation import (
+    RunFailed,
+    Simulation,
+    Stepper,
+    bridge_counts,
+    initial_state,
+    liquid_volume_total,
+    warm_up,
+)
 from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint, write_checkpoint
 from fluidsweep.io.files import write_json, write_parquet, write_text
 from fluidsweep.io.snapshots import SnapshotWriter
@@ -182,7 +190,7 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
     sim.sync()
     if sim.root and scene["output"]["snapshots"] and (s.n or sim.gas is not None):
         snaps = SnapshotWriter(rd.path / "snapshots.h5", s.ids, s.radius, s.color,
-                               bridges=sim.liquid is not None,
+                               bridges=sim.liquid is not None, liquid=sim.setup.conserve,
                                gas_grid=sim.gas.grid if sim.gas is not None else None)
         snaps.truncate(carried.get("frames", 0))
     step_time = carried.get("step_time_s", 0.0)
@@ -202,7 +210,7 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
         sim.max_overlap = 0.0
         if snaps is not None and frame(s.step):
             snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w, bridge_counts(s, sim.liquid is not None),
-                         sim.gas.state if sim.gas is not None else None)
+                         sim.gas.state if sim.gas is not None else None, s.liquid)
         c = sim.counts()
         now = {
             "frames": snaps.frames if snaps else 0,
@@ -265,6 +273,8 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
         result["bridges_formed"] = formed0 + c.bridges_formed
         result["bridges_ruptured"] = ruptured0 + c.bridges_ruptured
         result["n_bridges_final"] = int(np.count_nonzero(s.hist[:, 3]))
+    if sim.setup.conserve:
+        result["liquid_volume_total"] = liquid_volume_total(s)
     if s.n:
         result["packing_fraction"] = packing_fraction(s.x, s.radius, sim.hi)
         result["bed_void_fraction"] = 1.0 - result["packing_fraction"]

@@ -3,7 +3,9 @@
 `Setup` reads the scene once, `Scene.effects` included: a scene with particles has the DEM (`dem`);
 one with particles and a liquid of non-zero surface tension has liquid bridges (`bridges`): a wider
 pair list (out to the rupture distance), a fourth history column (the bridge flag), the wet pair
-kernel and the lubrication bound in the time step; one with a [gas] table has the gas (`gas`). An
+kernel and the lubrication bound in the time step; with liquid.conserve (`conserved_liquid`) also
+each particle's liquid (`DemState.liquid`, `records.Film`) and each bridge's own volume, rupture
+distance and fit coefficients (history columns 4-9); one with a [gas] table has the gas (`gas`). An
 effect the scene lacks is passed to the kernels as its record's OFF value, so its branch is not
 compiled into the step (`dem.records`).
 
@@ -24,7 +26,7 @@ from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
 from fluidsweep.dem.neighbors import SEARCHES, build_pairs
-from fluidsweep.dem.records import Box, BridgeParams, ContactParams, Lists, Particles, Stepping
+from fluidsweep.dem.records import Box, BridgeParams, ContactParams, Film, Lists, Particles, Stepping
 from fluidsweep.dem.state import DemState
 from fluidsweep.errors import RunFailed, SceneError
 from fluidsweep.materials import Liquid, Material, auto_time_step
@@ -69,7 +71,10 @@ def initial_state(scene: Scene) -> DemState:
             p["count"], p["radius"], d["width"], d["height"], d["thickness"], scene["run"]["seed"]
         )
     v = np.asarray(p["velocities"], dtype=float).reshape(-1, 3) if p["velocities"] else 0 * x
-    return DemState.new(x, v, p["radius"], p["density"])
+    state = DemState.new(x, v, p["radius"], p["density"])
+    if "conserved_liquid" in scene.effects:  # liquid.content of each particle's own volume
+        state.liquid = scene["liquid"]["content"] * (4.0 / 3.0 * math.pi * state.radius**3)
+    return state
 
 
 def is_planar(scene: Scene, state: DemState) -> bool:
@@ -103,7 +108,9 @@ class Setup:
                        np.array([True, True, True, True, not self.planar, not self.planar]))
         self.contact = self.material.contact_params() if "dem" in self.effects else ContactParams.OFF
         self.bridge = self.liquid.bridge_params() if wet else BridgeParams.OFF
-        self.hist_width = 4 if wet else 3
+        self.conserve = "conserved_liquid" in self.effects
+        wet_width = forces.HIST_CONSERVED if self.conserve else forces.HIST_WET
+        self.hist_width = wet_width if wet else forces.HIST_DRY
         skin = n["neighbor_skin"] * 2.0 * p["radius"]
         reach = skin + (self.liquid.rupture_distance(p["radius"]) if wet else 0.0)
         n_ids = int(state.ids.max()) + 1 if state.n else 1
@@ -114,6 +121,14 @@ class Setup:
         # the bridges form at the gas start, the end of settling (`Simulation.add_liquid`)
         late = wet and scene["liquid"]["added_at"] == "gas"
         self.wet_start_step = self.settle_steps if late else -1
+
+    def film(self, bridge: BridgeParams | None, liquid: np.ndarray, change: np.ndarray) -> Film | None:
+        """The conserved liquid's record over these arrays while the bridges are on (`bridge`),
+        else OFF: a scene without liquid.conserve never has one."""
+        if not self.conserve or bridge is BridgeParams.OFF:
+            return Film.OFF
+        q = self.scene["liquid"]
+        return Film(liquid, change, float(q["contact_angle"]), float(q["bridge_volume"]))
 
     def bridge_at(self, step: int) -> BridgeParams | None:
         """The bridge record of a state at `step`: OFF until the wet start. A state resumed at the
@@ -261,6 +276,12 @@ def kinetic_energy(state: DemState) -> float:
     return float(integrate.kinetic_energy(s.v, s.w, s.mass, s.inertia)) if s.n else 0.0
 
 
+def liquid_volume_total(state: DemState) -> float:
+    """The liquid in the particles plus the bridges' (m^3, summed exactly: `math.fsum`), of a
+    state with a conserved liquid."""
+    return math.fsum(state.liquid) + math.fsum(state.hist[:, 4])
+
+
 def bridge_counts(state: DemState, wet: bool) -> np.ndarray:
     """Each particle's number of liquid bridges (the state's order); zeros in a dry scene."""
     if not wet:
@@ -318,6 +339,7 @@ class Simulation:
         self.contact = setup.contact
         self.inv_mass = 1.0 / state.mass
         self.inv_inertia = 1.0 / state.inertia
+        self._change = np.zeros(state.n)  # the Film's scratch
         if state.step == 0:
             self._prime()
         else:  # resumed: the wall list is a function of the positions at the last build
@@ -327,13 +349,16 @@ class Simulation:
             lists = Lists(state.pairs, state.hist, self.wall_list)
             for bridge, drag in setup.variants(state.step, state.gas_drag):
                 integrate.entry_point(integrate.advance, self._particles(), lists, setup.box, setup.stepping,
-                                      self.contact, bridge, drag, 0)
+                                      self.contact, bridge, drag, self._film(bridge), 0)
         schedule(self, 0)  # what is due now: the gas and the liquid of a run without settling
 
     def _particles(self) -> Particles:
         s = self.state
         return Particles(s.x, s.v, s.w, s.f, s.tq, s.radius, s.mass, s.ids, self.inv_mass, self.inv_inertia,
                          s.wall_hist.reshape(-1, 3), s.x_build)
+
+    def _film(self, bridge) -> Film | None:
+        return self.setup.film(bridge, self.state.liquid, self._change)
 
     def _prime(self) -> None:
         """Build the lists and the forces at the initial state."""
@@ -344,7 +369,7 @@ class Simulation:
         self.wall_list = forces.wall_candidates(s.x, s.radius, self.walls, self.lo, self.hi, st.skin)
         worst, _, self.contacts, formed, _ = integrate.compute_forces(
             self._particles(), Lists(s.pairs, s.hist, self.wall_list), self.setup.box, self.contact,
-            self.bridge, None, self.dt, s.n)
+            self.bridge, None, self._film(self.bridge), self.dt, s.n)
         self.bridges_formed += formed
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -359,7 +384,7 @@ class Simulation:
         s = self.state
         self.bridge = self.setup.bridge
         self.bridges_formed += forces.form_bridges(s.x, s.radius, s.pairs, s.hist, self.liquid.min_separation,
-                                                   s.n)
+                                                   s.n, self._film(self.bridge))
 
     def gas_start(self) -> None:
         s = self.state
@@ -394,7 +419,7 @@ class Simulation:
         drag = s.gas_drag if self.gas is not None and self.gas.active else None
         lists, done, rebuilds, worst, contacts, formed, ruptured, status, bad = integrate.advance(
             self._particles(), Lists(s.pairs, s.hist, self.wall_list), self.setup.box, self.setup.stepping,
-            self.contact, self.bridge, drag, nsteps)
+            self.contact, self.bridge, drag, self._film(self.bridge), nsteps)
         s.pairs, s.hist, self.wall_list = lists
         s.step += done
         s.time = s.step * self.dt

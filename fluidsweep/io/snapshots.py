@@ -2,7 +2,8 @@
 
 Layout (DESIGN.md): /time (S), /particles/{id, radius, color} (N), and
 /particles/{position, velocity, angular_velocity} (S, N, 3); in a wet scene also
-/particles/bridges (S, N), each particle's number of liquid bridges; with gas
+/particles/bridges (S, N), each particle's number of liquid bridges; with a conserved liquid
+/particles/liquid (S, N), each particle's free liquid volume (m^3, its bridges' not included); with gas
 /gas/{pressure, void_fraction, ux, uy} (S, ny, nx) at the cell centres (velocities averaged from the
 faces; NaN before the gas starts) and the grid's spacing in /gas attributes.
 """
@@ -31,11 +32,14 @@ def _gas_fields(gas, grid):
 class SnapshotWriter:
     """Appends one frame per output time; `truncate(k)` drops frames past k (used on resume).
 
-    With `bridges=True` every frame also has each particle's bridge count."""
+    With `bridges=True` every frame also has each particle's bridge count, with `liquid=True` its
+    liquid."""
 
-    def __init__(self, path: str | Path, ids, radius, color, bridges: bool = False, gas_grid=None):
+    def __init__(self, path: str | Path, ids, radius, color, bridges: bool = False, gas_grid=None,
+                 liquid: bool = False):
         self.path = Path(path)
         self.bridges = bridges
+        self.liquid = liquid
         self.gas_grid = gas_grid
         order = np.argsort(ids)
         with h5py.File(self.path, "a") as h5:
@@ -52,6 +56,9 @@ class SnapshotWriter:
                     )
                 if bridges:
                     g.create_dataset("bridges", shape=(0, n), maxshape=(None, n), dtype="i4",
+                                     chunks=(1, n))
+                if liquid:
+                    g.create_dataset("liquid", shape=(0, n), maxshape=(None, n), dtype="f8",
                                      chunks=(1, n))
                 if gas_grid is not None:
                     gg = h5.create_group("gas")
@@ -77,10 +84,10 @@ class SnapshotWriter:
                     h5["gas"][name].resize(frames, axis=0)
 
     def _series(self) -> tuple[str, ...]:
-        return SERIES + ("bridges",) if self.bridges else SERIES
+        return SERIES + ("bridges",) * self.bridges + ("liquid",) * self.liquid
 
     def append(self, t: float, ids, color, position, velocity, angular_velocity, bridges=None,
-               gas=None) -> None:
+               gas=None, liquid=None) -> None:
         """One frame; `gas` is the GasState (None before the gas starts: NaN fields)."""
         order = np.argsort(ids)
         with h5py.File(self.path, "a") as h5:
@@ -95,6 +102,9 @@ class SnapshotWriter:
             if self.bridges:
                 g["bridges"].resize(k + 1, axis=0)
                 g["bridges"][k] = np.asarray(bridges)[order]
+            if self.liquid:
+                g["liquid"].resize(k + 1, axis=0)
+                g["liquid"][k] = np.asarray(liquid)[order]
             if self.gas_grid is not None:
                 for name, field in zip(GAS_SERIES, _gas_fields(gas, self.gas_grid), strict=True):
                     h5["gas"][name].resize(k + 1, axis=0)
@@ -129,14 +139,16 @@ class SnapshotWriter:
                     ("color", "Int", 1),
                 )
             )
-            if self.bridges:
-                scalars += (
-                    '<Attribute Name="bridges" AttributeType="Scalar" Center="Node">'
-                    f'<DataItem ItemType="HyperSlab" Dimensions="{n}" Type="HyperSlab">'
-                    f'<DataItem Dimensions="3 2" Format="XML">{k} 0 1 1 1 {n}</DataItem>'
-                    f'<DataItem Dimensions="{len(times)} {n}" NumberType="Int" Precision="4" '
-                    f'Format="HDF">{h5name}:/particles/bridges</DataItem></DataItem></Attribute>'
-                )
+            for name, typ, on in (("bridges", 'NumberType="Int" Precision="4"', self.bridges),
+                                  ("liquid", 'NumberType="Float" Precision="8"', self.liquid)):
+                if on:
+                    scalars += (
+                        f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
+                        f'<DataItem ItemType="HyperSlab" Dimensions="{n}" Type="HyperSlab">'
+                        f'<DataItem Dimensions="3 2" Format="XML">{k} 0 1 1 1 {n}</DataItem>'
+                        f'<DataItem Dimensions="{len(times)} {n}" {typ} '
+                        f'Format="HDF">{h5name}:/particles/{name}</DataItem></DataItem></Attribute>'
+                    )
             vectors = "".join(
                 f'<Attribute Name="{name}" AttributeType="Vector" Center="Node">{hyper(name)}'
                 "</Attribute>"

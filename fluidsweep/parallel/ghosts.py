@@ -6,7 +6,8 @@ g = 2 R_max + reach (reach = skin + bridge rupture distance) of its faces. Betwe
 owned particles' whole state lives in `loc`. A build (`build`) migrates each particle that left the
 slab to its new owner with all its state and its pair history, may move the faces (rebalance),
 exchanges the ghosts and searches the pair list again, and sets up the `slab_step.Halo` by which
-the compiled step loop writes the owners' x, v, w into their ghosts between builds.
+the compiled step loop writes the owners' x, v, w into their ghosts between builds (and, with a
+conserved liquid, their liquid: the ghosts then carry it too).
 """
 
 from __future__ import annotations
@@ -21,17 +22,22 @@ from fluidsweep.parallel.slabs import Slabs, bins, place_faces, slab_work, work_
 
 # Per-particle arrays that travel with a particle when it migrates; ghosts carry GHOST_FIELDS.
 OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq",
-                "gas_drag")
+                "gas_drag", "liquid")
 GHOST_FIELDS = ("ids", "x", "v", "w", "radius", "mass")
+FILM_FIELDS = GHOST_FIELDS + ("liquid",)  # the ghosts' fields with a conserved liquid
 
 
 class SlabParticles:
     """The particles of this rank's slab and the lists over them (owned and ghost particles)."""
 
     def __init__(self, state, mine: np.ndarray, slabs: Slabs, ghost_range: float, comm, box: Box,
-                 stepping: Stepping, hist_width: int, options: dict):
+                 stepping: Stepping, hist_width: int, options: dict, conserve: bool = False):
         self.comm, self.slabs, self.ghost_range = comm, slabs, ghost_range
         self.box, self.stepping, self.options = box, stepping, options
+        self.ghost_fields = FILM_FIELDS if conserve else GHOST_FIELDS
+        # what the steps change and the step's ghost refresh sends: x, v, w (and the liquid)
+        self.stepped = ("x", "v", "w", "liquid") if conserve else ("x", "v", "w")
+        self.width = 3 * 3 + conserve
         self.rebalances = 0
         self.n_own = int(mine.sum())
         self.loc = {name: getattr(state, name)[mine].copy() for name in OWNED_FIELDS}
@@ -64,7 +70,7 @@ class SlabParticles:
         self.n_from_left = len(from_left["ids"]) if from_left is not None else 0
         self.n_from_right = len(from_right["ids"]) if from_right is not None else 0
         self.all = {name: np.ascontiguousarray(np.concatenate([L[name][:no]] + [g[name] for g in ghosts]))
-                    for name in GHOST_FIELDS}
+                    for name in self.ghost_fields}
         a = self.all
         n_all = len(a["ids"])
         self.f = np.zeros((n_all, 3))
@@ -80,24 +86,26 @@ class SlabParticles:
         self.inv_mass = 1.0 / L["mass"]
         self.inv_inertia = 1.0 / (0.4 * L["mass"] * L["radius"] ** 2)
         self.wall_hist = np.ascontiguousarray(L["wall_hist"]).reshape(-1, 3)
+        width = self.width
         self.halo = Halo(comm.native_handles(), comm.left, comm.right, no, self.n_from_left, self.send_left,
-                         self.send_right, np.empty((len(self.send_left), 9)),
-                         np.empty((len(self.send_right), 9)), np.empty((self.n_from_left, 9)),
-                         np.empty((self.n_from_right, 9)), np.zeros(3), np.zeros(3))
+                         self.send_right, np.empty((len(self.send_left), width)),
+                         np.empty((len(self.send_right), width)), np.empty((self.n_from_left, width)),
+                         np.empty((self.n_from_right, width)), np.zeros(3), np.zeros(3))
+        self.change = np.zeros(n_all)  # the conserved liquid's scratch (records.Film)
         self.owned_views = (a["x"][:no], a["v"][:no], a["w"][:no], self.f[:no], self.tq[:no])
         self.particles = Particles(a["x"], a["v"], a["w"], self.f, self.tq, a["radius"], a["mass"], a["ids"],
                                    self.inv_mass, self.inv_inertia, self.wall_hist, L["x_build"])
         self.lists = Lists(self.pairs, self.hist, self.wall_list)
 
     def _ghost_data(self, rows):
-        return {name: self.loc[name][rows] for name in GHOST_FIELDS}
+        return {name: self.loc[name][rows] for name in self.ghost_fields}
 
     def sync_owned(self) -> None:
         """Copy the step arrays of the owned particles back into `loc` (their home between builds)."""
         if self.all is None:
             return
         no = self.n_own
-        for name in ("x", "v", "w"):
+        for name in self.stepped:
             self.loc[name] = self.all[name][:no].copy()
         self.loc["f"] = self.f[:no].copy()
         self.loc["tq"] = self.tq[:no].copy()

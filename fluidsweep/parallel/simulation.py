@@ -67,7 +67,7 @@ class ParallelSimulation:
                           options["balance"])
         mine = slabs.owner(state.x[:, slabs.axis]) == comm.rank
         self.slab = SlabParticles(state, mine, slabs, ghost_range, comm, setup.box, setup.stepping,
-                                  setup.hist_width, options)
+                                  setup.hist_width, options, setup.conserve)
         if state.step == 0:
             self._prime()
         for bridge, drag in setup.variants(state.step, self.slab.loc["gas_drag"]):
@@ -75,10 +75,16 @@ class ParallelSimulation:
         schedule(self, 0)  # what is due now, as on one rank
         self.sync()
 
+    def _film(self, bridge):
+        """The conserved liquid's record over the slab's arrays (new at each build), or OFF."""
+        sl = self.slab
+        return self.setup.film(bridge, sl.all.get("liquid"), sl.change)
+
     def _prime(self) -> None:
         sl = self.slab
         worst, _, contacts, formed, _ = integrate.compute_forces(
-            sl.particles, sl.lists, self.setup.box, self.setup.contact, self.bridge, None, self.dt, sl.n_own)
+            sl.particles, sl.lists, self.setup.box, self.setup.contact, self.bridge, None,
+            self._film(self.bridge), self.dt, sl.n_own)
         self._local_counts[:] = contacts, formed, 0
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -95,7 +101,8 @@ class ParallelSimulation:
         self.bridge = self.setup.bridge
         a = sl.all
         self._local_counts[1] += forces.form_bridges(a["x"], a["radius"], sl.pairs, sl.hist,
-                                                     self.liquid.min_separation, sl.n_own)
+                                                     self.liquid.min_separation, sl.n_own,
+                                                     self._film(self.bridge))
 
     def gas_start(self) -> None:
         self.slab.loc["gas_drag"] = self.gas.start_slabs(*self.slab.owned())
@@ -113,8 +120,8 @@ class ParallelSimulation:
         while done < nsteps or after_build:
             halo, drag = sl.halo, sl.loc["gas_drag"] if active else None  # both new at a build
             steps, status, who, worst, contacts, formed, ruptured, refreshes, reductions = steps_loop(
-                sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, self.bridge, drag, halo,
-                nsteps - done, after_build)
+                sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, self.bridge, drag,
+                self._film(self.bridge), halo, nsteps - done, after_build)
             done += steps
             s.step += steps
             s.time = s.step * self.dt
@@ -143,7 +150,7 @@ class ParallelSimulation:
         if key not in self._loops:
             sl, setup = self.slab, self.setup
             args = (sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, bridge, drag,
-                    sl.halo, 0, False)
+                    self._film(bridge), sl.halo, 0, False)
             self._loops[key] = integrate.entry_point(slab_step.slab_steps, *args)
         return self._loops[key]
 

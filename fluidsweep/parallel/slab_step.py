@@ -38,7 +38,7 @@ class Halo(NamedTuple):
     n_from_left: int
     send_left: np.ndarray  # owned rows that are ghosts on the left neighbour
     send_right: np.ndarray
-    to_left: np.ndarray  # (len(send_left), 9) packed x, v, w
+    to_left: np.ndarray  # (len(send_left), 9) packed x, v, w (10: and the conserved liquid)
     to_right: np.ndarray
     from_left: np.ndarray  # (n_from_left, 9)
     from_right: np.ndarray
@@ -69,19 +69,21 @@ def look_ahead(v, f, inv_mass, half_dt, dt, x, x_build, lo, hi):
 
 
 @njit(cache=True)
-def refresh(halo, x, v, w):
-    """The forward exchange: the owners' x, v, w into their ghosts on both neighbours."""
-    _pack(x, v, w, halo.send_left, halo.to_left)
-    _pack(x, v, w, halo.send_right, halo.to_right)
+def refresh(halo, x, v, w, film):
+    """The forward exchange: the owners' x, v, w into their ghosts on both neighbours, and with a
+    conserved liquid (`film` not None) their liquid as the last step left it, which the bridges
+    forming in this step draw on (the buffers then have a tenth column)."""
+    _pack(x, v, w, film, halo.send_left, halo.to_left)
+    _pack(x, v, w, film, halo.send_right, halo.to_right)
     err = sendrecv(halo.mpi, halo.to_right, halo.right, halo.from_left, halo.left)
     err |= sendrecv(halo.mpi, halo.to_left, halo.left, halo.from_right, halo.right)
-    _unpack(halo.from_left, halo.n_own, x, v, w)
-    _unpack(halo.from_right, halo.n_own + halo.n_from_left, x, v, w)
+    _unpack(halo.from_left, halo.n_own, x, v, w, film)
+    _unpack(halo.from_right, halo.n_own + halo.n_from_left, x, v, w, film)
     return err
 
 
 @njit(cache=True)
-def slab_steps(p, lists, box, stepping, contact, bridge, drag, halo, nsteps, after_build):
+def slab_steps(p, lists, box, stepping, contact, bridge, drag, film, halo, nsteps, after_build):
     """Up to nsteps DEM steps of this rank's particles `p` (owned rows first, then ghosts), every
     rank together; `after_build`: the last step's drift is done and its list built, its forces
     and last half kick are still to come (they come first, and it is not counted again).
@@ -120,11 +122,11 @@ def slab_steps(p, lists, box, stepping, contact, bridge, drag, halo, nsteps, aft
                 return steps, LEFT_BOX, bad, worst_run, contacts, formed, ruptured, refreshes, reductions
             if agreed[1] > trigger:
                 return steps, BUILD, -1, worst_run, contacts, formed, ruptured, refreshes, reductions
-            if refresh(halo, x, v, w) != 0:
+            if refresh(halo, x, v, w, film) != 0:
                 return steps, MPI_FAILED, -1, worst_run, contacts, formed, ruptured, refreshes, reductions
             refreshes += 1
         pending = False
-        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, dt, no)
+        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, film, dt, no)
         formed += new
         ruptured += broken
         kick(vo, wo, fo, tqo, inv_mass, inv_inertia, half)
@@ -141,21 +143,25 @@ def slab_steps(p, lists, box, stepping, contact, bridge, drag, halo, nsteps, aft
 
 
 @njit(cache=True)
-def _pack(x, v, w, rows, buf):
-    """buf[m] = (x, v, w) of particle rows[m]: the ghosts a neighbour is sent each step."""
+def _pack(x, v, w, film, rows, buf):
+    """buf[m] = (x, v, w[, liquid]) of particle rows[m]: the ghosts a neighbour is sent each step."""
     for m in range(rows.shape[0]):
         i = rows[m]
         for k in range(3):
             buf[m, k] = x[i, k]
             buf[m, 3 + k] = v[i, k]
             buf[m, 6 + k] = w[i, k]
+        if film is not None:
+            buf[m, 9] = film.liquid[i]
 
 
 @njit(cache=True)
-def _unpack(buf, start, x, v, w):
-    """The received ghosts into rows start, start + 1, ... of x, v, w."""
+def _unpack(buf, start, x, v, w, film):
+    """The received ghosts into rows start, start + 1, ... of x, v, w (and the liquid)."""
     for m in range(buf.shape[0]):
         for k in range(3):
             x[start + m, k] = buf[m, k]
             v[start + m, k] = buf[m, 3 + k]
             w[start + m, k] = buf[m, 6 + k]
+        if film is not None:
+            film.liquid[start + m] = buf[m, 9]

@@ -164,3 +164,51 @@ def lubrication_time_step_bound(m_star, radius, viscosity, min_separation):
     stiffness warning). Far above the contact time step for water, not for glycerol-like liquids.
     """
     return 2.0 * m_star / lubrication_normal_coefficient(min_separation, radius, viscosity, min_separation)
+
+
+# Conserved liquid (liquid.conserve, README "Conserved liquid"): each bridge has its own volume.
+# The fit's coefficients are taken at Vhat >= FIT_FLOOR: there the particle-particle fit at theta = 0
+# reaches Fisher's limit Fhat(0) = 2 (2 pi R gamma), and below it it would pass that limit (2.04 at
+# 1e-5, 2.12 at 1e-6) while a vanishing bridge tends to it. The rupture distance keeps the bridge's
+# own Vhat, so a small bridge still breaks sooner.
+FIT_FLOOR = 3.4e-5
+
+
+@njit(cache=True)
+def film_share(r_own, r_other):
+    """The share of a particle's liquid film that a bridge forming with a sphere of radius r_other
+    gathers from it: the film on the cap of its surface inside the cone from its centre tangent to
+    the other sphere, (1 - cos phi) / 2 with sin phi = r_other / (r_own + r_other) (the film-cap
+    assumption of Shi & McCarthy 2008: the bridge is made of the liquid on the facing parts of
+    both surfaces). Equal spheres: (1 - sqrt(3)/2) / 2 = 0.0670; their caps are the 30 degree caps
+    of the kissing configuration, so a particle's bridges never claim the same film twice."""
+    s = r_other / (r_own + r_other)
+    return 0.5 * (1.0 - math.sqrt(1.0 - s * s))
+
+
+@njit(cache=True)
+def bridge_draws(liquid_a, liquid_b, r_a, r_b, max_volume):
+    """(draw from a, draw from b) of a bridge forming between particles that carry liquid_a and
+    liquid_b: each gives `film_share` of its liquid; where the two exceed max_volume
+    (liquid.bridge_volume R^3) both are scaled down to it in proportion, the rest staying on the
+    particles (the cap of the liquid-migration model of Mani et al. 2015, MercuryDPM's
+    LiquidMigrationWillet). The bridge holds their sum."""
+    da = film_share(r_a, r_b) * liquid_a
+    db = film_share(r_b, r_a) * liquid_b
+    total = da + db
+    if total > max_volume:
+        scale = max_volume / total
+        da *= scale
+        db *= scale
+    return da, db
+
+
+@njit(cache=True)
+def bridge_constants(volume, radius, contact_angle):
+    """(h_c, A, B, C, Fhat(0)) of a bridge of its own volume V between spheres of bridge radius R:
+    Vhat = V / R^3, h_c = `rupture_distance`(R, Vhat, theta) (eq 2-17), the Mikami fit's A, B, C
+    (eq 2-16, `mikami_coefficients`) at max(Vhat, FIT_FLOOR), and Fhat(0) = exp(B) + C. Computed
+    once when the bridge forms and kept in its pair's history."""
+    vhat = volume / (radius * radius * radius)
+    a, b, c = mikami_coefficients(max(vhat, FIT_FLOOR), contact_angle)
+    return rupture_distance(radius, vhat, contact_angle), a, b, c, capillary_fit_at_contact(b, c)

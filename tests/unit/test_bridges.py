@@ -28,6 +28,7 @@ from fluidsweep.physics.bridges import (
     lubrication_normal_coefficient,
     lubrication_tangential,
     lubrication_time_step_bound,
+    mikami_coefficients,
     rupture_distance,
 )
 from fluidsweep.scene import SCHEMA
@@ -447,11 +448,13 @@ def test_lubrication_time_step_bound_against_dem_time_step():
 # beyond rupture, bridged or not.
 
 
-def reference_wet_pair(x, v, w, a, b, ra, rb, ma, mb, spring, bridged, contact, bridge, dt):
+def reference_wet_pair(x, v, w, a, b, ra, rb, ma, mb, spring, bridged, contact, bridge, dt, own=None):
     """(force on a, torque on a, torque on b, bridged after the step) of the pair (a, b): every law
     of PHYSICS.md 5 at the pair. The geometry (n = d / |d| as d * (1 / |d|), the contact-point
     velocity) and the contact's Hertz-Mindlin part are dem.forces' own (the dry kernel's, verified in
-    tests/verification/test_verification.py), so that the comparison is of the liquid's laws."""
+    tests/verification/test_verification.py), so that the comparison is of the liquid's laws.
+    `own`: a conserved liquid's bridge, its (h_c, A, B, C), or False for a pair without liquid
+    (a dry contact)."""
     from fluidsweep.dem.forces import _contact, _contact_velocity
     from fluidsweep.physics.bridges import capillary_force_fit, lubrication_tangential_coefficient
 
@@ -460,8 +463,11 @@ def reference_wet_pair(x, v, w, a, b, ra, rb, ma, mb, spring, bridged, contact, 
     dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     h = dist - (ra + rb)
     r = bridge_radius(ra, rb)
+    h_c = hc_factor * r
+    if own:
+        h_c, fa, fb, fc = own
     zero = np.zeros(3)
-    if (not bridged and h > 0.0) or (bridged and h > hc_factor * r):
+    if (not bridged and h > 0.0) or (bridged and h > h_c) or (own is False and h >= 0.0):
         return zero, zero, zero, False
     n = d * (1.0 / dist)
     vc = np.array(_contact_velocity(v, w, a, b, ra, rb, *n))
@@ -471,6 +477,8 @@ def reference_wet_pair(x, v, w, a, b, ra, rb, ma, mb, spring, bridged, contact, 
         hist = spring.reshape(1, 3).copy()
         out = _contact(*n, -h, *vc, hist, 0, ra * rb / (ra + rb), m_star, dt, contact)
         f_contact, ft_contact = np.array(out[:3]), np.array(out[3:6])
+        if own is False:
+            return f_contact, -ra * np.cross(n, ft_contact), -rb * np.cross(n, ft_contact), False
     vn = vc @ n
     lub = in_contact if h < 0.0 else 1.0
     c_t = lub * lubrication_tangential_coefficient(h, r, mu_l, s_o)
@@ -481,6 +489,16 @@ def reference_wet_pair(x, v, w, a, b, ra, rb, ma, mb, spring, bridged, contact, 
     ft = ft_contact + lub_t
     torque = -np.cross(n, ft)
     return f_contact + f_n * n + lub_t, ra * torque, rb * torque, True
+
+
+def assert_pair_matches(f, tq, a, b, force, tq_a, tq_b):
+    """The kernel's force and torques on a and b are the reference's to 1e-12 of their size."""
+    scale = 1e-12 * max(np.linalg.norm(force), np.linalg.norm(f[a]))
+    np.testing.assert_allclose(f[a], force, rtol=0, atol=scale)
+    np.testing.assert_allclose(f[b], -force, rtol=0, atol=scale)
+    torque = 1e-12 * max(np.linalg.norm(tq_a), np.linalg.norm(tq[a]))
+    np.testing.assert_allclose(tq[a], tq_a, rtol=0, atol=torque)
+    np.testing.assert_allclose(tq[b], tq_b, rtol=0, atol=torque)
 
 
 @pytest.mark.parametrize("mode", ["off", "floored", "scaled"])
@@ -529,21 +547,194 @@ def test_wet_pair_kernel_matches_the_laws_at_every_pair(mode):
     f, tq = np.zeros_like(x), np.zeros_like(x)
     start = hist.copy()
     _, _, _, formed, ruptured = pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge,
-                                                dt, 2 * pairs_n)
+                                                None, dt, 2 * pairs_n)
     kept = 0
     for p, (a, b) in enumerate(pairs):
         force, tq_a, tq_b, bridged = reference_wet_pair(
             x, v, w, a, b, radius[a], radius[b], mass[a], mass[b], start[p, :3], start[p, 3] != 0.0,
             contact, bridge, dt)
-        scale = 1e-12 * max(np.linalg.norm(force), np.linalg.norm(f[a]))
-        np.testing.assert_allclose(f[a], force, rtol=0, atol=scale)
-        np.testing.assert_allclose(f[b], -force, rtol=0, atol=scale)
-        torque = 1e-12 * max(np.linalg.norm(tq_a), np.linalg.norm(tq[a]))
-        np.testing.assert_allclose(tq[a], tq_a, rtol=0, atol=torque)
-        np.testing.assert_allclose(tq[b], tq_b, rtol=0, atol=torque)
+        assert_pair_matches(f, tq, a, b, force, tq_a, tq_b)
         assert (hist[p, 3] != 0.0) == bridged
         kept += bridged
     was = start[:, 3] != 0.0
     assert formed == np.count_nonzero(~was & (hist[:, 3] != 0.0))
     assert ruptured == np.count_nonzero(was & (hist[:, 3] == 0.0))
     assert kept > 600 and formed > 100 and ruptured > 100  # every branch is exercised
+
+
+# ----- the conserved liquid (liquid.conserve) ------------------------------------------------------
+
+
+def test_film_share_is_the_facing_cap_of_the_film():
+    """The share is the area fraction (1 - cos phi) / 2 of the cap inside the cone tangent to the
+    other sphere: for equal spheres phi = 30 degrees (the 12 caps of the kissing configuration
+    claim 0.80 of the film, less than all of it), against a plane (r_other -> inf) half the film."""
+    from fluidsweep.physics.bridges import film_share
+
+    assert film_share(R, R) == pytest.approx((1 - math.cos(math.pi / 6)) / 2, rel=1e-15)
+    assert 12 * film_share(R, R) == pytest.approx(0.8038, abs=1e-4)
+    assert film_share(R, 1e9 * R) == pytest.approx(0.5, abs=1e-4)  # cos phi = sqrt(2e-9)
+    small, big = 0.5 * R, 2 * R  # the cap a sphere's partner subtends: larger for a larger partner
+    assert film_share(small, big) == pytest.approx((1 - math.cos(math.asin(big / (small + big)))) / 2)
+    assert film_share(big, small) < film_share(R, R) < film_share(small, big)
+
+
+def test_bridge_draws_are_capped_at_the_largest_bridge():
+    from fluidsweep.physics.bridges import bridge_draws, film_share
+
+    share = film_share(R, R)
+    assert bridge_draws(3e-12, 1e-12, R, R, 1.0) == (share * 3e-12, share * 1e-12)
+    assert bridge_draws(0.0, 0.0, R, R, 1.0) == (0.0, 0.0)
+    cap = 1e-3 * R**3
+    da, db = bridge_draws(0.1 * R**3, 0.3 * R**3, R, R, cap)
+    assert da + db == pytest.approx(cap, rel=1e-15)
+    assert db == pytest.approx(3 * da, rel=1e-15)  # the excess stays in proportion
+
+
+def test_bridge_constants_are_the_laws_at_the_bridges_own_volume():
+    """h_c and the fit at the bridge's own Vhat = V / R^3; the fit floored at FIT_FLOOR, where its
+    contact value is Fisher's limit 2 (within 0.1 %), the rupture distance not."""
+    from fluidsweep.physics.bridges import FIT_FLOOR, bridge_constants
+
+    r = 4e-4
+    for vhat in (1e-4, 1e-3, 0.05):
+        h_c, a, b, c, fit0 = bridge_constants(vhat * r**3, r, 0.2)
+        assert h_c == pytest.approx(rupture_distance(r, vhat, 0.2), rel=1e-14)
+        assert (a, b, c) == pytest.approx(mikami_coefficients(vhat, 0.2), rel=1e-14)
+        assert fit0 == pytest.approx(math.exp(b) + c, rel=1e-15)
+    h_c, a, b, c, fit0 = bridge_constants(1e-7 * r**3, r, 0.0)
+    assert h_c == pytest.approx(rupture_distance(r, 1e-7, 0.0), rel=1e-14)
+    assert (a, b, c) == pytest.approx(mikami_coefficients(FIT_FLOOR, 0.0), rel=1e-14)
+    assert fit0 == pytest.approx(2.0, rel=1e-3)
+
+
+def conserved_pairs(n_pairs, seed):
+    """Random pairs of unequal spheres (each its own two), as in the wet kernel's test, with random
+    liquid (nearly half the spheres dry) and half of them bridged with a random volume."""
+    from fluidsweep.physics.bridges import bridge_constants
+
+    rng = np.random.default_rng(seed)
+    radius = rng.uniform(3e-4, 7e-4, 2 * n_pairs)
+    mass = 2600.0 * 4.0 / 3.0 * math.pi * radius**3
+    ra, rb = radius[0::2], radius[1::2]
+    r = 2.0 * ra * rb / (ra + rb)
+    volume = rng.uniform(1e-5, 1e-2, n_pairs) * r**3
+    h_c = np.array([bridge_constants(vol, rr, 0.1)[0] for vol, rr in zip(volume, r, strict=True)])
+    gap = rng.uniform(-0.02 * ra, 1.3 * h_c)
+    direction = rng.normal(size=(n_pairs, 3))
+    direction /= np.linalg.norm(direction, axis=1)[:, None]
+    x = np.zeros((2 * n_pairs, 3))
+    x[0::2] = rng.uniform(0.0, 0.1, (n_pairs, 3))
+    x[1::2] = x[0::2] - direction * (ra + rb + gap)[:, None]
+    liquid = rng.uniform(0.0, 0.01, 2 * n_pairs) * 4.0 / 3.0 * math.pi * radius**3
+    liquid[rng.uniform(size=2 * n_pairs) < 0.45] = 0.0
+    hist = np.zeros((n_pairs, 10))
+    hist[:, :3] = rng.normal(0.0, 1e-7, (n_pairs, 3)) * (gap < 0.0)[:, None]
+    on = rng.uniform(size=n_pairs) < 0.5
+    for p in np.nonzero(on)[0]:
+        hist[p, 3] = 1.0
+        hist[p, 4] = volume[p]
+        hist[p, 5:10] = bridge_constants(volume[p], r[p], 0.1)
+    return x, rng.normal(0.0, 0.1, x.shape), rng.normal(0.0, 100.0, x.shape), radius, mass, liquid, hist
+
+
+def test_conserved_liquid_kernel_matches_the_laws_and_keeps_the_liquid():
+    """2000 random pairs with a conserved liquid: each bridge's force is the laws' at its own
+    volume (1e-12 of the force, as for the fixed volume), a pair forms a bridge of the film-cap
+    draws of its two spheres' liquid where it touches and has liquid, and none where both are dry
+    (a dry contact, the dry kernel's force), a rupture gives half to each; the liquid in the
+    particles plus the bridges is what it was to 1e-15 of it (round-off of one sum per particle)."""
+    from fluidsweep.dem.forces import pair_forces_wet, settle_film
+    from fluidsweep.dem.records import Film
+    from fluidsweep.materials import Liquid
+    from fluidsweep.physics.bridges import bridge_constants, bridge_draws
+    from fluidsweep.scene import Scene
+
+    scene = Scene.from_dict({
+        "domain": {"width": 0.1, "height": 0.1, "thickness": 0.1},
+        "particles": {"count": 0, "youngs_modulus": 66e6},
+        "liquid": {"surface_tension": 0.07, "viscosity": 0.05, "contact_angle": 0.1, "conserve": True},
+        "numerics": {"stiffness_scale": 0.3},
+        "run": {"duration": 0.0},
+    })
+    contact = Material.from_scene(scene).contact_params()
+    bridge = Liquid.from_scene(scene).bridge_params()
+    n_pairs, dt = 2000, 1e-6
+    x, v, w, radius, mass, liquid, hist = conserved_pairs(n_pairs, 5)
+    film = Film(liquid.copy(), np.zeros(2 * n_pairs), 0.1, 0.1)
+    pairs = np.arange(2 * n_pairs, dtype=np.int32).reshape(n_pairs, 2)
+    f, tq = np.zeros_like(x), np.zeros_like(x)
+    start = hist.copy()
+    total = math.fsum(liquid) + math.fsum(hist[:, 4])
+    _, _, _, formed, ruptured = pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge,
+                                                film, dt, 2 * n_pairs)
+    settle_film(film, 2 * n_pairs)
+    counts = {"kept": 0, "formed": 0, "dry": 0, "ruptured": 0}
+    for p, (a, b) in enumerate(pairs):
+        r = bridge_radius(radius[a], radius[b])
+        h = np.linalg.norm(x[a] - x[b]) - radius[a] - radius[b]
+        was = start[p, 3] != 0.0
+        own = tuple(start[p, 5:9])
+        expect_a, expect_b = liquid[a], liquid[b]
+        if not was and h <= 0.0:
+            da, db = bridge_draws(liquid[a], liquid[b], radius[a], radius[b], 0.1 * r**3)
+            own = tuple(bridge_constants(da + db, r, 0.1)[:4]) if da + db > 0 else False
+            expect_a, expect_b = liquid[a] - da, liquid[b] - db
+            if own:
+                assert hist[p, 4] == da + db and tuple(hist[p, 5:9]) == own
+        force, tq_a, tq_b, bridged = reference_wet_pair(
+            x, v, w, a, b, radius[a], radius[b], mass[a], mass[b], start[p, :3], was, contact, bridge, dt,
+            own)
+        if was and not bridged:
+            expect_a, expect_b = liquid[a] + 0.5 * start[p, 4], liquid[b] + 0.5 * start[p, 4]
+            assert (hist[p, 3:] == 0.0).all()
+        assert_pair_matches(f, tq, a, b, force, tq_a, tq_b)
+        assert (hist[p, 3] != 0.0) == bridged
+        assert (film.liquid[a], film.liquid[b]) == (expect_a, expect_b)
+        key = "kept" if was and bridged else "ruptured" if was else "formed" if bridged else (
+            "dry" if own is False else None)
+        if key:
+            counts[key] += 1
+    assert formed == counts["formed"] and ruptured == counts["ruptured"]
+    assert min(counts.values()) > 20, counts  # every branch is exercised
+    after = math.fsum(film.liquid) + math.fsum(hist[:, 4])
+    assert after == pytest.approx(total, rel=1e-15, abs=0)
+    assert (film.liquid >= 0).all() and not film.change.any()
+
+
+def test_simultaneous_bridges_draw_on_the_liquid_at_the_start_of_the_step():
+    """A sphere touching six others at once (a planar hexagon) forms six bridges in one step, each
+    of the film-cap draws of the liquid it had before the step: the centre keeps
+    (1 - 6 share) of it, and the bridges' volumes do not depend on the order of the pairs."""
+    from fluidsweep.dem.forces import pair_forces_wet, settle_film
+    from fluidsweep.dem.records import Film
+    from fluidsweep.materials import Liquid
+    from fluidsweep.physics.bridges import film_share
+    from fluidsweep.scene import Scene
+
+    scene = Scene.from_dict({"domain": {"width": 0.1, "height": 0.1, "thickness": 0.1},
+                             "particles": {"count": 0}, "run": {"duration": 0.0},
+                             "liquid": {"surface_tension": 0.07, "conserve": True}})
+    contact = Material.from_scene(scene).contact_params()
+    bridge = Liquid.from_scene(scene).bridge_params()
+    angle = np.arange(6) * math.pi / 3
+    x = np.zeros((7, 3))
+    x[1:, 0], x[1:, 1] = 2 * R * np.cos(angle), 2 * R * np.sin(angle)
+    x[1:] *= 1 - 1e-6  # every neighbour just touches
+    liquid = np.full(7, 4e-3 * R**3)
+    results = []
+    for order in (np.arange(6), np.array([3, 0, 5, 1, 4, 2])):
+        pairs = np.stack([np.zeros(6), 1 + order], axis=1).astype(np.int32)
+        hist = np.zeros((6, 10))
+        film = Film(liquid.copy(), np.zeros(7), 0.0, 1e-3)
+        zeros = np.zeros((7, 3))
+        _, _, _, formed, _ = pair_forces_wet(x, zeros, zeros, np.full(7, R), np.ones(7), pairs, hist,
+                                             zeros.copy(), zeros.copy(), contact, bridge, film, 1e-9, 7)
+        settle_film(film, 7)
+        assert formed == 6
+        results.append((film.liquid.copy(), dict(zip(order.tolist(), hist[:, 4].tolist(), strict=True))))
+    share = film_share(R, R)
+    for kept, volumes in results:
+        assert kept[0] == pytest.approx(liquid[0] * (1 - 6 * share), rel=1e-15)
+        assert set(volumes.values()) == {share * liquid[0] + share * liquid[1]}
+    assert results[0][1] == results[1][1]

@@ -3,6 +3,7 @@ the built-in scenes."""
 
 import copy
 import math
+import re
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from scipy.spatial import cKDTree
 from fluidsweep import scene
 from fluidsweep.engine import initial_state
 from fluidsweep.scene import Scene, SceneError, builtin_scenes, parse_override
-from fluidsweep.schema import NUMBER, check_value, non_negative
+from fluidsweep.schema import check_value
 
 R = 5.0e-4  # default radius (PHYSICS.md 2)
 BOX = {"width": 0.010, "height": 0.020, "thickness": 0.001}
@@ -446,10 +447,40 @@ def test_rolling_friction_is_neutral_at_zero():
     assert pinned_scene("thesis-bed", {"particles.rolling_friction": 0.1}).hash() != PINNED["thesis-bed"]
 
 
+def test_conserved_liquid_keys_are_neutral_at_their_off_values():
+    """liquid.conserve and liquid.content came after the pins (issue 17): given at false and 0 the
+    hashes stay, a conserved liquid changes them."""
+    off = {"liquid.conserve": False, "liquid.content": 0.0}
+    for name in PINNED:
+        assert pinned_scene(name, off).hash() == PINNED[name], name
+    on = pinned_scene("every table", {"liquid.conserve": True, "liquid.content": 0.01})
+    assert on.hash() != PINNED["every table"]
+    assert Scene.from_dict(on.to_dict()).hash() == on.hash()
+    assert on.effects == ("dem", "bridges", "conserved_liquid", "gas")
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"liquid.content": -0.01}, "liquid.content = -0.01: must lie in [0, 0.1]"),
+    ({"liquid.content": 0.2, "liquid.conserve": True}, "liquid.content = 0.2: must lie in [0, 0.1]"),
+    ({"liquid.conserve": True}, "liquid.conserve = true needs a liquid"),
+    ({"liquid.conserve": True, "liquid.surface_tension": 0.0}, "liquid.conserve = true needs a liquid"),
+    ({"liquid.content": 0.01, "liquid.surface_tension": 0.07}, "set liquid.conserve = true"),
+    ({"liquid.conserve": 1, "liquid.surface_tension": 0.07}, "liquid.conserve = 1: expected true/false"),
+])
+def test_conserved_liquid_refuses_bad_values(overrides, message):
+    with pytest.raises(SceneError, match=re.escape(message)):
+        Scene.from_toml("test-bed", overrides)
+
+
+def test_a_conserved_liquid_without_content_is_warned_about():
+    s = Scene.from_toml("test-bed", {"liquid.conserve": True, "liquid.surface_tension": 0.07})
+    assert any("no bridge forms" in w for w in s.warnings)
+    assert not Scene.from_toml("test-bed", {"liquid.conserve": True, "liquid.content": 0.01,
+                                            "liquid.surface_tension": 0.07}).warnings
+
+
 # The shapes of the opt-in keys to come: (table, key, schema entry, off value, a value that turns it on)
 OPT_IN = [
-    ("liquid", "content", (NUMBER, 0.0, non_negative, "liquid per particle volume"), 0.0, 0.01),
-    ("liquid", "conserve", (bool, False, None, "conserve the liquid"), False, True),
     ("particles", "radius_distribution", (str, None, None, "radius distribution"), None, "lognormal"),
 ]
 

@@ -38,7 +38,7 @@ def kernel_force(sc, h, vn, vt=0.0):
     hist[0, 3] = 1.0  # bridged before this step
     f, tq = zeros.copy(), zeros.copy()
     pair_forces_wet(x, v, zeros.copy(), np.full(2, R), np.full(2, m.mass), np.array([[0, 1]], np.int32), hist,
-                    f, tq, m.contact_params(), q.bridge_params(), 1e-9, 2)
+                    f, tq, m.contact_params(), q.bridge_params(), None, 1e-9, 2)
     return f[0, 0], f[0, 1]
 
 

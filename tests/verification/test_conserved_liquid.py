@@ -1,0 +1,116 @@
+"""The conserved liquid (liquid.conserve, issue 17 item 2; README "Conserved liquid").
+
+A wet pour: 220 spheres of 1 mm thrown about a small planar box at 0.8 m/s under gravity, each
+carrying 0.5 % of its volume in liquid, form and rupture some 1700 bridges each way in 0.03 s. The
+liquid in the particles plus the bridges stays what it was; per particle it moves with the
+bridges; the run resumes bit for bit; a liquid that no particle carries forms no bridge and gives
+the dry run's bits. (K ranks against one: tests/mpi/test_parallel.py.)
+"""
+
+import math
+
+import h5py
+import numpy as np
+import pandas as pd
+import pytest
+
+from fluidsweep import Scene, run
+from fluidsweep.io.checkpoint import read_checkpoint
+
+R = 5e-4
+T = 2 * R
+CONTENT = 0.005
+
+
+def pour_scene(content=CONTENT, liquid=True, duration=0.03, n=220, speed=0.8) -> Scene:
+    """n spheres on a loose planar grid with random velocities in a 20 x 30 mm box."""
+    rng = np.random.default_rng(1)
+    nx = int((0.02 - 4 * R) / (2.6 * R))
+    row, col = np.divmod(np.arange(n), nx)
+    pos = np.stack([2 * R + (col + 0.5) * 2.6 * R, 2 * R + (row + 0.5) * 2.6 * R, np.full(n, 0.5 * T)], 1)
+    angle = rng.uniform(0, 2 * math.pi, n)
+    vel = np.stack([speed * np.cos(angle), speed * np.sin(angle), np.zeros(n)], 1)
+    data = {
+        "name": "wet-pour",
+        "domain": {"width": 0.02, "height": 0.03, "thickness": T},
+        "particles": {"positions": pos.tolist(), "velocities": vel.tolist()},
+        "numerics": {"stiffness_scale": 1e-3},
+        "run": {"duration": duration, "output_interval": duration / 10},
+    }
+    if liquid:
+        data["liquid"] = {"surface_tension": 0.02, "conserve": True, "content": content}
+    return Scene.from_dict(data)
+
+
+@pytest.fixture(scope="module")
+def pour(tmp_path_factory):
+    scene = pour_scene()
+    result = run(scene, tmp_path_factory.mktemp("pour") / "run", quiet=True)
+    assert result.summary["status"] == "ok"
+    return scene, result
+
+
+def test_the_liquid_is_conserved_over_thousands_of_bridges(pour):
+    """The total at every output and at the end is the initial N c (4/3) pi R^3 to 1e-12 of it.
+    The bound: each step adds each particle's draws and returns in one sum, a round-off of a few
+    ulp of the liquid it moves; over some 3000 events and 15000 steps that stays below 1e-14
+    (measured 1e-15), so 1e-12 leaves a margin and still fails at any lost or doubled bridge
+    (one bridge holds about 1e-2 of the total). The liquid moves: the particles end with different
+    amounts, none negative, and every bridge holds at most liquid.bridge_volume R^3."""
+    scene, result = pour
+    s = result.summary
+    assert s["bridges_formed"] > 1500 and s["bridges_ruptured"] > 1500
+    n = scene["particles"]["count"]
+    initial = n * CONTENT * 4.0 / 3.0 * math.pi * R**3
+    totals = result.timeseries["liquid_volume_total"].to_numpy()
+    assert len(totals) >= 11
+    np.testing.assert_allclose(totals, initial, rtol=1e-12, atol=0)
+    assert s["liquid_volume_total"] == pytest.approx(initial, rel=1e-12, abs=0)
+    state, _ = read_checkpoint(result.path / "checkpoint.h5")
+    bridged = state.hist[:, 3] != 0.0
+    assert s["n_bridges_final"] == bridged.sum() > 20
+    assert math.fsum(state.liquid) + math.fsum(state.hist[:, 4]) == s["liquid_volume_total"]
+    assert (state.liquid >= 0).all() and np.ptp(state.liquid) > 0.1 * initial / n
+    volumes = state.hist[bridged, 4]
+    assert (volumes > 0).all() and volumes.max() <= 1e-3 * R**3 * (1 + 1e-12)
+    assert (state.hist[~bridged, 4:] == 0).all()
+    with h5py.File(result.path / "snapshots.h5", "r") as h5:
+        liquid = h5["particles/liquid"][...]
+        assert liquid.shape[0] >= 11 and liquid.shape[1] == n
+        np.testing.assert_array_equal(liquid[-1], state.liquid)  # the state is in id order
+        np.testing.assert_allclose(liquid[0], CONTENT * 4.0 / 3.0 * math.pi * R**3, rtol=1e-15)
+
+
+def test_a_resumed_run_repeats_the_uninterrupted_one_bit_for_bit(pour, tmp_path):
+    """Stopped at half time (its checkpoint: the liquid and each bridge's volume and constants)
+    and resumed: the same state, bridges and time series, bit for bit."""
+    scene, full = pour
+    out = tmp_path / "resumed"
+    stopped = run(scene, out, quiet=True, until=0.015)
+    assert stopped.summary["status"] == "stopped"
+    resumed = run(None, out, resume=True, quiet=True)
+    assert resumed.summary["status"] == "ok"
+    a, _ = read_checkpoint(full.path / "checkpoint.h5")
+    b, _ = read_checkpoint(out / "checkpoint.h5")
+    for name, array in a.arrays().items():
+        if name != "x_build":  # the resume's extra list build; it never enters a force
+            np.testing.assert_array_equal(array, b.arrays()[name], err_msg=name)
+    pd.testing.assert_frame_equal(resumed.timeseries, full.timeseries, check_exact=True)
+    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total"):
+        assert resumed.summary[key] == full.summary[key], key
+
+
+def test_particles_without_liquid_form_no_bridge(tmp_path):
+    """liquid.content = 0: no bridge ever forms (a warning says so), and the particles move as in
+    the dry scene, bit for bit (every contact the dry contact)."""
+    dry = run(pour_scene(liquid=False, duration=0.01), tmp_path / "dry", quiet=True)
+    none = run(pour_scene(content=0.0, duration=0.01), tmp_path / "none", quiet=True)
+    s = none.summary
+    assert s["bridges_formed"] == 0 and s["n_bridges_final"] == 0 and s["liquid_volume_total"] == 0.0
+    assert any("no bridge forms" in w for w in s["scene_warnings"])
+    assert s["dem_dt"] == dry.summary["dem_dt"]
+    assert s["n_contacts_final"] == dry.summary["n_contacts_final"] > 0
+    a, _ = read_checkpoint(dry.path / "checkpoint.h5")
+    b, _ = read_checkpoint(none.path / "checkpoint.h5")
+    for name in ("x", "v", "w", "f", "tq", "wall_hist"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
