@@ -178,6 +178,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                      "every bridge has the fixed volume bridge_volume R^3"),
         "content": (NUMBER, 0.0, _content,
                     "with conserve: each particle's liquid at the start over its own volume"),
+        "wall_bridges": (bool, False, None,
+                         "bridges between a particle and each wall it touches: the sphere-plane "
+                         "capillary (the pair law at 2 R) and lubrication (Brenner; Goldman, Cox & "
+                         "Brenner) laws (README, Wall bridges); false: never with a wall"),
     },
     "numerics": {
         "dt": ((str, int, float), "auto", _dt, 'time step in s, or "auto" (Rayleigh and Hertz)'),
@@ -228,7 +232,8 @@ OPTIONAL_TABLES = ("gas", "parallel")
 # Identity-neutral keys (module docstring, "Scene identity"): "table.key" -> its off value, the value
 # with which the physics is what it was before the key existed. Scene.hash leaves such a key out while
 # it has that value. An off value may never change, and a key already hashed may never be added here.
-NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0, "liquid.conserve": False, "liquid.content": 0.0}
+NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0, "liquid.conserve": False, "liquid.content": 0.0,
+                           "liquid.wall_bridges": False}
 
 
 def resolve(data: dict[str, Any]) -> dict[str, Any]:
@@ -285,10 +290,12 @@ def _check_consistency(s: dict[str, Any]) -> None:
 
 
 def _check_liquid(q: dict[str, Any]) -> None:
-    """The conserved liquid's keys need a liquid, and liquid.content needs conserve."""
-    if q["conserve"] and q["surface_tension"] == 0:
-        raise SceneError("liquid.conserve = true needs a liquid: give the [liquid] table a "
-                         "surface_tension > 0 (without one the scene is dry and holds no liquid)")
+    """The conserved liquid's keys and the wall bridges need a liquid, and liquid.content needs
+    conserve."""
+    for key in ("conserve", "wall_bridges"):
+        if q[key] and q["surface_tension"] == 0:
+            raise SceneError(f"liquid.{key} = true needs a liquid: give the [liquid] table a "
+                             "surface_tension > 0 (without one the scene is dry and holds no liquid)")
     if q["content"] > 0 and not q["conserve"]:
         raise SceneError(f"liquid.content = {q['content']!r}: only a conserved liquid is carried by the "
                          "particles; set liquid.conserve = true (or leave content out and give "
@@ -472,6 +479,8 @@ class Scene:
                 out.append("bridges")
                 if self.data["liquid"]["conserve"]:
                     out.append("conserved_liquid")
+                if self.data["liquid"]["wall_bridges"]:
+                    out.append("wall_bridges")
         if "gas" in self.data:
             out.append("gas")
         return tuple(out)

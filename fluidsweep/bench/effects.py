@@ -13,7 +13,9 @@ from the same packed bed, where most pairs touch. From there each variant runs `
 - wet+rolling: wet with rolling_friction = 0.1 (the torque at the bridged pairs that touch);
 - conserved: wet with a conserved liquid (liquid.conserve, content 0.005: each bridge drawn from
   its particles' liquid, its own volume and constants kept in ten history columns); wet itself
-  is the conserved liquid off.
+  is the conserved liquid off;
+- wall-bridges: wet with liquid.wall_bridges (the settled bed's floor and side-wall contacts
+  bridged, the wall list out to their rupture distance); wet itself is them off.
 Variants are timed in interleaved rounds (dry, off, wet, ...; off, wet, ..., dry; ...), each from
 a fresh `Simulation` whose JIT compilation happens before the clock starts; the table gives the
 median over the rounds and its ratio to dry, with the rounds' spread (of the wall time) as the
@@ -49,6 +51,7 @@ VARIANTS = {
     "rolling": ROLLING,
     "wet+rolling": {"liquid.surface_tension": 0.07, **ROLLING},
     "conserved": {"liquid.surface_tension": 0.07, "liquid.conserve": True, "liquid.content": 0.005},
+    "wall-bridges": {"liquid.surface_tension": 0.07, "liquid.wall_bridges": True},
 }
 
 

@@ -27,6 +27,9 @@ from fluidsweep.physics.bridges import (
     capillary_force_fit,
     lubrication_normal_coefficient,
     lubrication_tangential_coefficient,
+    wall_bridge_radius,
+    wall_lubrication_normal_coefficient,
+    wall_lubrication_tangential_coefficient,
 )
 from fluidsweep.physics.contact import (
     coulomb_scale,
@@ -44,6 +47,7 @@ WALL_NAMES = ("x0", "x1", "y0", "y1", "z0", "z1")
 # liquid (`records.Film`) also 4 the bridge's volume V (m^3), 5 its rupture distance h_c (m), 6-8
 # the Mikami fit's A, B, C and 9 Fhat(0) at its own Vhat (`physics.bridges.bridge_constants`).
 HIST_DRY, HIST_WET, HIST_CONSERVED = 3, 4, 10
+WALL_BRIDGE_WIDTH = 7  # records.WallBridges: flag, V, h_c, A, B, C, Fhat(0)
 
 
 @njit(cache=True)
@@ -397,6 +401,20 @@ def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, 
 
 
 @njit(cache=True)
+def _keep_bridge(table, row, first, volume, radius, contact_angle):
+    """A new bridge of this volume and bridge radius in table[row]: the flag in column `first`, then
+    its volume, h_c, A, B, C and Fhat(0) (`physics.bridges.bridge_constants`)."""
+    h_c, fa, fb, fc, fit_contact = bridge_constants(volume, radius, contact_angle)
+    table[row, first] = 1.0
+    table[row, first + 1] = volume
+    table[row, first + 2] = h_c
+    table[row, first + 3] = fa
+    table[row, first + 4] = fb
+    table[row, first + 5] = fc
+    table[row, first + 6] = fit_contact
+
+
+@njit(cache=True)
 def _form_bridge(film, hist, p, a, b, ra, rb, r_bridge):
     """Form pair p's bridge from the liquid a and b carried at the start of the step
     (`physics.bridges.bridge_draws`, at most liquid.bridge_volume R^3) and keep its volume, rupture
@@ -406,14 +424,7 @@ def _form_bridge(film, hist, p, a, b, ra, rb, r_bridge):
     volume = da + db
     if volume <= 0.0:
         return False
-    h_c, fa, fb, fc, fit_contact = bridge_constants(volume, r_bridge, film.contact_angle)
-    hist[p, 3] = 1.0
-    hist[p, 4] = volume
-    hist[p, 5] = h_c
-    hist[p, 6] = fa
-    hist[p, 7] = fb
-    hist[p, 8] = fc
-    hist[p, 9] = fit_contact
+    _keep_bridge(hist, p, 3, volume, r_bridge, film.contact_angle)
     film.change[a] -= da
     film.change[b] -= db
     return True
@@ -442,16 +453,20 @@ def settle_film(film, n_own):
 
 
 @njit(cache=True)
+def _wall_velocity(v, w, i, r, nx, ny, nz):
+    """Velocity of particle i's surface point at a wall of inward normal n: v + n x (R w)."""
+    sx = r * w[i, 0]
+    sy = r * w[i, 1]
+    sz = r * w[i, 2]
+    return v[i, 0] + ny * sz - nz * sy, v[i, 1] + nz * sx - nx * sz, v[i, 2] + nx * sy - ny * sx
+
+
+@njit(cache=True)
 def _wall(i, k, alpha, nx, ny, nz, x, v, w, radius, mass, wall_hist, f, tq, contact, dt, roll):
     """Add the force of wall k (overlap alpha, inward normal n) on particle i (roll: the wall
     kernel's `_rolling_cap` cache)."""
     r = radius[i]
-    sx = r * w[i, 0]
-    sy = r * w[i, 1]
-    sz = r * w[i, 2]
-    vcx = v[i, 0] + ny * sz - nz * sy
-    vcy = v[i, 1] + nz * sx - nx * sz
-    vcz = v[i, 2] + nx * sy - ny * sx
+    vcx, vcy, vcz = _wall_velocity(v, w, i, r, nx, ny, nz)
     fx, fy, fz, ftx, fty, ftz, f_n = _contact(
         nx, ny, nz, alpha, vcx, vcy, vcz, wall_hist, 6 * i + k, r, mass[i], dt, contact
     )
@@ -490,11 +505,67 @@ def wall_candidates(x, radius, walls, lo, hi, skin):
 
 
 @njit(cache=True)
-def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, contact, dt):
+def _wall_bridge(i, k, h, nx, ny, nz, v, w, r, m, f, tq, wet, bridge, film, dt):
+    """The bridge of particle i with wall k (gap h, inward normal n), liquid.wall_bridges: formed
+    when the particle touches the wall (h <= 0), of volume bridge_volume (2 R)^3, or with a
+    conserved liquid (`film`) the film on the hemisphere facing the wall, half the particle's
+    liquid at the step's start, at most that volume and at most what the step's earlier bridges
+    left it (two walls' hemispheres overlap in a corner), none without liquid; ruptured beyond its
+    h_c (its liquid back to the particle: the wall holds none). While it lasts: the capillary pull
+    of the pair law at R_b = 2 R and its own Vhat = V / R_b^3 (`physics.bridges.wall_bridge_radius`),
+    and the sphere-plane lubrication, normal (Brenner 1961) as the pair's Crank-Nicolson damper
+    with m* = m, tangential (Goldman, Cox & Brenner 1967) with its torque, h floored at S_o and
+    both times bridge.contact_lubrication while the particle overlaps the wall."""
+    state, row = wet.state, 6 * i + k
+    r_b = wall_bridge_radius(r)
+    if state[row, 0] != 0.0:
+        if h > state[row, 2]:
+            if film is not None:
+                film.change[i] += state[row, 1]
+            state[row, :] = 0.0
+            wet.counts[1] += 1
+            return
+    else:
+        if h > 0.0:
+            return
+        volume = wet.bridge_volume * r_b * r_b * r_b
+        if film is not None:
+            volume = min(volume, 0.5 * film.liquid[i], film.liquid[i] + film.change[i])
+            if volume <= 0.0:
+                return
+            film.change[i] -= volume
+        _keep_bridge(state, row, 0, volume, r_b, wet.contact_angle)
+        wet.counts[0] += 1
+    gamma, mu_l, s_o, _, _, _, _, in_contact = bridge
+    if h < 0.0:
+        pull = capillary_force_at_contact(r_b, gamma, state[row, 6])
+        factor = in_contact
+    else:
+        pull = capillary_force_fit(h, r_b, gamma, state[row, 3], state[row, 4], state[row, 5])
+        factor = 1.0
+    vcx, vcy, vcz = _wall_velocity(v, w, i, r, nx, ny, nz)
+    vn = vcx * nx + vcy * ny + vcz * nz
+    c_t = factor * wall_lubrication_tangential_coefficient(h, r, mu_l, s_o)
+    c_n = factor * wall_lubrication_normal_coefficient(h, r, mu_l, s_o)
+    lx, ly, lz, damper = _lubrication(c_t, c_n, vcx, vcy, vcz, vn, nx, ny, nz, m, dt)
+    f_n = -pull - damper
+    f[i, 0] += f_n * nx + lx
+    f[i, 1] += f_n * ny + ly
+    f[i, 2] += f_n * nz + lz
+    tq[i, 0] -= r * (ny * lz - nz * ly)
+    tq[i, 1] -= r * (nz * lx - nx * lz)
+    tq[i, 2] -= r * (nx * ly - ny * lx)
+
+
+@njit(cache=True)
+def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, contact, dt, wet, bridge, film):
     """Add the forces of the plane walls on the candidates of `wall_list` (wall k in WALL_NAMES order).
 
     A wall is a flat body of the particles' material with infinite mass and radius: R* = R, m* = m.
-    wall_hist is (n * 6, 3): the spring of particle i against wall k in row 6 i + k.
+    wall_hist is (n * 6, 3): the spring of particle i against wall k in row 6 i + k. With wall
+    bridges (`wet` a `records.WallBridges`, else None: pruned at compile time) each candidate's
+    bridge acts first (`_wall_bridge`, with `bridge` the `records.BridgeParams` and `film` the
+    conserved liquid or None).
     Returns (largest overlap / diameter, its particle, contacts).
     """
     roll = np.full(3, -1.0)  # `_rolling_cap`'s cache
@@ -508,6 +579,10 @@ def wall_forces(x, v, w, radius, mass, wall_hist, wall_list, lo, hi, f, tq, cont
         axis = k >> 1
         gap = hi[axis] - x[i, axis] if k & 1 else x[i, axis] - lo[axis]
         row = 6 * i + k
+        if wet is not None:
+            out = -1.0 if k & 1 else 1.0
+            _wall_bridge(i, k, gap - r, out if axis == 0 else 0.0, out if axis == 1 else 0.0,
+                         out if axis == 2 else 0.0, v, w, r, mass[i], f, tq, wet, bridge, film, dt)
         if gap >= r:
             wall_hist[row, 0] = 0.0
             wall_hist[row, 1] = 0.0

@@ -68,15 +68,16 @@ def kick_drift(x, v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, lo, hi, x_bui
 
 
 @njit(cache=True)
-def compute_forces(p, lists, box, contact, bridge, drag, film, dt, n_own):
+def compute_forces(p, lists, box, contact, bridge, drag, film, walls, dt, n_own):
     """Gravity plus the contact forces on the particles `p` (a `records.Particles`) of the pairs
     and walls of `lists`; the liquid bridges' forces unless `bridge` is OFF (None); the gas's drag
     and pressure-gradient forces (eq 2-20) from `drag`, the owned particles' drag state of the last
     gas step (`exchange.drag_state`), unless it is OFF (None); with a conserved liquid (`film` a
     `records.Film`, else None) the bridges' liquid drawn and returned, settled into the owned
-    particles after the pairs and walls (`forces.settle_film`). The tests are resolved at compile
-    time. Particles from n_own on are ghosts (copies of another rank's): they take part in pairs,
-    but no wall or gas force is computed for them.
+    particles after the pairs and walls (`forces.settle_film`); the walls' bridges unless `walls`
+    (a `records.WallBridges`) is None. The tests are resolved at compile time. Particles from
+    n_own on are ghosts (copies of another rank's): they take part in pairs, but no wall or gas
+    force is computed for them.
 
     Returns (worst overlap ratio, its particle, contacts, bridges formed, bridges ruptured)."""
     x, v, w, f, tq, radius, mass = p.x, p.v, p.w, p.f, p.tq, p.radius, p.mass
@@ -93,7 +94,7 @@ def compute_forces(p, lists, box, contact, bridge, drag, film, dt, n_own):
         worst_p, who_p, n_p = pair_forces(x, v, w, radius, mass, lists.pairs, lists.hist, f, tq, contact, dt,
                                           n_own)
     worst_w, who_w, n_w = wall_forces(x, v, w, radius, mass, p.wall_hist, lists.wall_list, box.lo, box.hi, f,
-                                      tq, contact, dt)
+                                      tq, contact, dt, walls, bridge, film)
     if film is not None:
         settle_film(film, n_own)
     if drag is not None:
@@ -104,7 +105,7 @@ def compute_forces(p, lists, box, contact, bridge, drag, film, dt, n_own):
 
 
 @njit(cache=True)
-def advance(p, lists, box, stepping, contact, bridge, drag, film, nsteps):
+def advance(p, lists, box, stepping, contact, bridge, drag, film, walls, nsteps):
     """Run up to nsteps velocity-Verlet steps of the particles `p`; stops early at the first failure.
 
     The pair list holds the pairs closer than R_a + R_b + reach (reach = skin, plus the rupture
@@ -128,11 +129,11 @@ def advance(p, lists, box, stepping, contact, bridge, drag, film, nsteps):
         if moved2 > trigger:
             pairs = build_pairs(stepping.search, x, radius, ids, n_ids, stepping.reach, lo, hi, x.shape[0])
             hist = carry_history(lists.pairs, lists.hist, pairs, ids, n_ids)
-            lists = Lists(pairs, hist, wall_candidates(x, radius, box.walls, lo, hi, stepping.skin))
+            lists = Lists(pairs, hist, wall_candidates(x, radius, box.walls, lo, hi, stepping.wall_reach))
             x_build[:] = x
             rebuilds += 1
-        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, film, dt,
-                                                           x.shape[0])
+        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, film, walls,
+                                                           dt, x.shape[0])
         formed += new
         ruptured += broken
         kick(v, w, f, tq, inv_mass, inv_inertia, half)

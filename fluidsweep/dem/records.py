@@ -55,6 +55,19 @@ class Film(NamedTuple):
     max_volume: float
 
 
+class WallBridges(NamedTuple):
+    """The bridges between the particles and the walls (liquid.wall_bridges): per owned particle
+    and wall (row 6 i + k, as the wall springs) the flag, the volume V, the rupture distance h_c,
+    the fit's A, B, C and Fhat(0) at V / (2 R)^3 (`physics.bridges.wall_bridge_radius`); the
+    bridges formed and ruptured (counted in place); Vhat of a bridge (liquid.bridge_volume: with
+    a conserved liquid the largest) and the contact angle."""
+
+    state: np.ndarray  # (6 n_own, 7)
+    counts: np.ndarray  # (2,) formed, ruptured
+    bridge_volume: float
+    contact_angle: float
+
+
 class GasCoupling(NamedTuple):
     """What the drag state of a particle is computed with (eq 2-20): the cell sizes, the gas's
     density and viscosity and the drag law's index in `physics.drag.DRAG_LAWS`."""
@@ -103,7 +116,8 @@ class Box(NamedTuple):
 
 class Stepping(NamedTuple):
     """The step's constants: dt; the list's skin and reach (skin, plus h_c when wet); the neighbour
-    search (`neighbors.SEARCHES` index); ids below n_ids; the overlap ratio that stops a run."""
+    search (`neighbors.SEARCHES` index); ids below n_ids; the overlap ratio that stops a run; the
+    wall list's reach (skin, plus the wall bridges' largest h_c where they are on)."""
 
     dt: float
     skin: float
@@ -111,7 +125,8 @@ class Stepping(NamedTuple):
     search: int
     n_ids: int
     overlap_limit: float
+    wall_reach: float
 
 
-for _record in (ContactParams, BridgeParams, Film, GasCoupling, Particles):
+for _record in (ContactParams, BridgeParams, Film, WallBridges, GasCoupling, Particles):
     _record.OFF = None  # the effect (or, for Particles, the DEM) is not in the scene

@@ -31,6 +31,9 @@ class DemState:
     gas_drag: np.ndarray | None = None
     # (n,) each particle's free liquid, m^3, with liquid.conserve (records.Film); zeros otherwise
     liquid: np.ndarray | None = None
+    # (n, 6, 7) each particle's bridge with each wall, with liquid.wall_bridges (records.WallBridges);
+    # (n, 6, 0) otherwise
+    wall_bridge: np.ndarray | None = None
     step: int = 0
     time: float = 0.0
 
@@ -39,6 +42,8 @@ class DemState:
             self.gas_drag = np.zeros((len(self.ids), 5))
         if self.liquid is None:
             self.liquid = np.zeros(len(self.ids))
+        if self.wall_bridge is None:
+            self.wall_bridge = np.zeros((len(self.ids), 6, 0))
 
     @classmethod
     def new(cls, x, v, radius, density) -> DemState:

@@ -17,7 +17,7 @@ from fluidsweep.analysis.mixing import (
     random_intensity,
     segregation_intensity,
 )
-from fluidsweep.engine.simulation import Stepper, kinetic_energy, liquid_volume_total
+from fluidsweep.engine.simulation import Stepper, kinetic_energy, liquid_volume_total, wall_bridge_count
 
 
 def versions() -> dict:
@@ -45,6 +45,8 @@ def describe(sim: Stepper) -> dict:
         "damping_c": m.damping_c,
         "youngs_modulus_used": m.youngs_modulus,
         **({"rupture_distance_m": sim.liquid.rupture_distance(m.radius)} if sim.liquid else {}),
+        **({"wall_rupture_distance_m": sim.setup.stepping.wall_reach - sim.setup.stepping.skin}
+           if sim.setup.wall_bridges else {}),
         **sim.decomposition(),
         **({"gas_dt": sim.gas.dt, "gas_substeps": sim.gas.substeps,
             "gas_substeps_rule": sim.gas.substeps_rule, "gas_cells": [sim.gas.grid.nx, sim.gas.grid.ny],
@@ -68,6 +70,8 @@ def row(sim: Stepper, phase: str, max_overlap: float, coloured: bool) -> dict:
     }
     if sim.liquid is not None:
         out["n_bridges"] = int(np.count_nonzero(s.hist[:, 3]))
+    if sim.setup.wall_bridges:
+        out["n_wall_bridges"] = wall_bridge_count(s)
     if sim.setup.conserve:
         out["liquid_volume_total"] = liquid_volume_total(s)
     if sim.gas is not None:

@@ -30,6 +30,7 @@ from fluidsweep.engine.simulation import (
     bridge_counts,
     initial_state,
     liquid_volume_total,
+    wall_bridge_count,
     warm_up,
 )
 from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint, write_checkpoint
@@ -197,6 +198,7 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
     rebuilds = carried.get("neighbor_rebuilds", 0)
     formed0 = carried.get("bridges_formed", 0)
     ruptured0 = carried.get("bridges_ruptured", 0)
+    walls0 = carried.get("wall_bridges_formed", 0), carried.get("wall_bridges_ruptured", 0)
     worst_run = carried.get("max_overlap_ratio", 0.0)
 
     def output(phase):
@@ -220,6 +222,9 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
             "max_overlap_ratio": worst_run,
             "bridges_formed": formed0 + c.bridges_formed,
             "bridges_ruptured": ruptured0 + c.bridges_ruptured,
+            **({"wall_bridges_formed": walls0[0] + c.wall_bridges_formed,
+                "wall_bridges_ruptured": walls0[1] + c.wall_bridges_ruptured}
+               if sim.setup.wall_bridges else {}),
             "resumed_from_s": carried.get("resumed_from_s", []),
             **gas_counters(sim, carried),
             "wall_time_s": carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0,
@@ -273,6 +278,10 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
         result["bridges_formed"] = formed0 + c.bridges_formed
         result["bridges_ruptured"] = ruptured0 + c.bridges_ruptured
         result["n_bridges_final"] = int(np.count_nonzero(s.hist[:, 3]))
+    if sim.setup.wall_bridges:
+        result["wall_bridges_formed"] = walls0[0] + c.wall_bridges_formed
+        result["wall_bridges_ruptured"] = walls0[1] + c.wall_bridges_ruptured
+        result["n_wall_bridges_final"] = wall_bridge_count(s)
     if sim.setup.conserve:
         result["liquid_volume_total"] = liquid_volume_total(s)
     if s.n:

@@ -5,7 +5,9 @@ one with particles and a liquid of non-zero surface tension has liquid bridges (
 pair list (out to the rupture distance), a fourth history column (the bridge flag), the wet pair
 kernel and the lubrication bound in the time step; with liquid.conserve (`conserved_liquid`) also
 each particle's liquid (`DemState.liquid`, `records.Film`) and each bridge's own volume, rupture
-distance and fit coefficients (history columns 4-9); one with a [gas] table has the gas (`gas`). An
+distance and fit coefficients (history columns 4-9); with liquid.wall_bridges (`wall_bridges`)
+each particle's bridge with each wall (`DemState.wall_bridge`, `records.WallBridges`) and a wall
+list out to their rupture distance; one with a [gas] table has the gas (`gas`). An
 effect the scene lacks is passed to the kernels as its record's OFF value, so its branch is not
 compiled into the step (`dem.records`).
 
@@ -26,10 +28,20 @@ from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
 from fluidsweep.dem.neighbors import SEARCHES, build_pairs
-from fluidsweep.dem.records import Box, BridgeParams, ContactParams, Film, Lists, Particles, Stepping
+from fluidsweep.dem.records import (
+    Box,
+    BridgeParams,
+    ContactParams,
+    Film,
+    Lists,
+    Particles,
+    Stepping,
+    WallBridges,
+)
 from fluidsweep.dem.state import DemState
 from fluidsweep.errors import RunFailed, SceneError
 from fluidsweep.materials import Liquid, Material, auto_time_step
+from fluidsweep.physics.bridges import wall_rupture_distance
 from fluidsweep.scene import Scene
 
 OVERLAP_LIMIT = 0.10  # a run stops when any overlap exceeds 10 % of a diameter
@@ -74,6 +86,8 @@ def initial_state(scene: Scene) -> DemState:
     state = DemState.new(x, v, p["radius"], p["density"])
     if "conserved_liquid" in scene.effects:  # liquid.content of each particle's own volume
         state.liquid = scene["liquid"]["content"] * (4.0 / 3.0 * math.pi * state.radius**3)
+    if "wall_bridges" in scene.effects:
+        state.wall_bridge = np.zeros((state.n, 6, forces.WALL_BRIDGE_WIDTH))
     return state
 
 
@@ -114,8 +128,12 @@ class Setup:
         skin = n["neighbor_skin"] * 2.0 * p["radius"]
         reach = skin + (self.liquid.rupture_distance(p["radius"]) if wet else 0.0)
         n_ids = int(state.ids.max()) + 1 if state.n else 1
+        self.wall_bridges = "wall_bridges" in self.effects
+        q = scene["liquid"]
+        wall_reach = skin + (float(wall_rupture_distance(p["radius"], q["bridge_volume"], q["contact_angle"]))
+                             if self.wall_bridges else 0.0)
         self.stepping = Stepping(self.dt, skin, reach, SEARCHES.index(n["neighbor_search"]), n_ids,
-                                 OVERLAP_LIMIT)
+                                 OVERLAP_LIMIT, wall_reach)
         self.settle_steps = round(r["settle_time"] / self.dt)  # the gas starts here
         # liquid.added_at = "gas": the bed settles dry (the dry kernel on the wet pair list) and
         # the bridges form at the gas start, the end of settling (`Simulation.add_liquid`)
@@ -129,6 +147,15 @@ class Setup:
             return Film.OFF
         q = self.scene["liquid"]
         return Film(liquid, change, float(q["contact_angle"]), float(q["bridge_volume"]))
+
+    def walls(self, bridge: BridgeParams | None, state: np.ndarray, counts: np.ndarray) -> WallBridges | None:
+        """The wall bridges' record over an (n, 6, 7) state (a view of it) and a counter pair while
+        the bridges are on, else OFF: a scene without liquid.wall_bridges never has one."""
+        if not self.wall_bridges or bridge is BridgeParams.OFF:
+            return WallBridges.OFF
+        q = self.scene["liquid"]
+        return WallBridges(state.reshape(-1, forces.WALL_BRIDGE_WIDTH), counts, float(q["bridge_volume"]),
+                           float(q["contact_angle"]))
 
     def bridge_at(self, step: int) -> BridgeParams | None:
         """The bridge record of a state at `step`: OFF until the wet start. A state resumed at the
@@ -160,6 +187,8 @@ class Counts(NamedTuple):
     rebuilds: int
     bridges_formed: int
     bridges_ruptured: int
+    wall_bridges_formed: int = 0
+    wall_bridges_ruptured: int = 0
 
 
 class Stepper(Protocol):
@@ -277,9 +306,15 @@ def kinetic_energy(state: DemState) -> float:
 
 
 def liquid_volume_total(state: DemState) -> float:
-    """The liquid in the particles plus the bridges' (m^3, summed exactly: `math.fsum`), of a
-    state with a conserved liquid."""
-    return math.fsum(state.liquid) + math.fsum(state.hist[:, 4])
+    """The liquid in the particles plus the bridges' and the wall bridges' (m^3, summed exactly:
+    `math.fsum`), of a state with a conserved liquid."""
+    walls = state.wall_bridge[:, :, 1].ravel() if state.wall_bridge.shape[2] else []
+    return math.fsum(state.liquid) + math.fsum(state.hist[:, 4]) + math.fsum(walls)
+
+
+def wall_bridge_count(state: DemState) -> int:
+    """The bridges between the particles and the walls now (liquid.wall_bridges)."""
+    return int(np.count_nonzero(state.wall_bridge[:, :, 0])) if state.wall_bridge.shape[2] else 0
 
 
 def bridge_counts(state: DemState, wet: bool) -> np.ndarray:
@@ -321,6 +356,7 @@ def attach_setup(stepper, scene: Scene, state: DemState | None, gas_state, gas_p
     stepper.contacts = 0
     stepper.bridges_formed = 0  # by this stepper's steps (on K ranks: summed over them at `sync`)
     stepper.bridges_ruptured = 0
+    stepper.wall_counts = np.zeros(2)  # wall bridges formed, ruptured (records.WallBridges)
     return setup
 
 
@@ -344,12 +380,12 @@ class Simulation:
             self._prime()
         else:  # resumed: the wall list is a function of the positions at the last build
             self.wall_list = forces.wall_candidates(state.x_build, state.radius, self.walls, self.lo,
-                                                    self.hi, setup.stepping.skin)
+                                                    self.hi, setup.stepping.wall_reach)
         if state.n:  # compile the step of each phase (`warm_up` compiles the rest of a run)
             lists = Lists(state.pairs, state.hist, self.wall_list)
             for bridge, drag in setup.variants(state.step, state.gas_drag):
                 integrate.entry_point(integrate.advance, self._particles(), lists, setup.box, setup.stepping,
-                                      self.contact, bridge, drag, self._film(bridge), 0)
+                                      self.contact, bridge, drag, self._film(bridge), self._walls(bridge), 0)
         schedule(self, 0)  # what is due now: the gas and the liquid of a run without settling
 
     def _particles(self) -> Particles:
@@ -360,16 +396,20 @@ class Simulation:
     def _film(self, bridge) -> Film | None:
         return self.setup.film(bridge, self.state.liquid, self._change)
 
+    def _walls(self, bridge) -> WallBridges | None:
+        s = self.state
+        return self.setup.walls(bridge, s.wall_bridge, self.wall_counts)
+
     def _prime(self) -> None:
         """Build the lists and the forces at the initial state."""
         s, st = self.state, self.setup.stepping
         s.pairs = build_pairs(st.search, s.x, s.radius, s.ids, st.n_ids, st.reach, self.lo, self.hi, s.n)
         s.hist = np.zeros((len(s.pairs), self.setup.hist_width))
         s.x_build[:] = s.x
-        self.wall_list = forces.wall_candidates(s.x, s.radius, self.walls, self.lo, self.hi, st.skin)
+        self.wall_list = forces.wall_candidates(s.x, s.radius, self.walls, self.lo, self.hi, st.wall_reach)
         worst, _, self.contacts, formed, _ = integrate.compute_forces(
             self._particles(), Lists(s.pairs, s.hist, self.wall_list), self.setup.box, self.contact,
-            self.bridge, None, self._film(self.bridge), self.dt, s.n)
+            self.bridge, None, self._film(self.bridge), self._walls(self.bridge), self.dt, s.n)
         self.bridges_formed += formed
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -403,7 +443,7 @@ class Simulation:
 
     def counts(self) -> Counts:
         return Counts(self.contacts, self.max_overlap, self.rebuilds, self.bridges_formed,
-                      self.bridges_ruptured)
+                      self.bridges_ruptured, *self.wall_counts.astype(int).tolist())
 
     def colour_by_side(self) -> None:
         """End of settling: colour the bed by side for the mixing measurement (thesis 4.2)."""
@@ -419,7 +459,7 @@ class Simulation:
         drag = s.gas_drag if self.gas is not None and self.gas.active else None
         lists, done, rebuilds, worst, contacts, formed, ruptured, status, bad = integrate.advance(
             self._particles(), Lists(s.pairs, s.hist, self.wall_list), self.setup.box, self.setup.stepping,
-            self.contact, self.bridge, drag, self._film(self.bridge), nsteps)
+            self.contact, self.bridge, drag, self._film(self.bridge), self._walls(self.bridge), nsteps)
         s.pairs, s.hist, self.wall_list = lists
         s.step += done
         s.time = s.step * self.dt

@@ -22,7 +22,7 @@ from fluidsweep.parallel.slabs import Slabs, bins, place_faces, slab_work, work_
 
 # Per-particle arrays that travel with a particle when it migrates; ghosts carry GHOST_FIELDS.
 OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq",
-                "gas_drag", "liquid")
+                "gas_drag", "liquid", "wall_bridge")
 GHOST_FIELDS = ("ids", "x", "v", "w", "radius", "mass")
 FILM_FIELDS = GHOST_FIELDS + ("liquid",)  # the ghosts' fields with a conserved liquid
 
@@ -81,11 +81,12 @@ class SlabParticles:
                                  no)
         self.hist = carry_table(keys, table, self.pairs, a["ids"], st.n_ids)
         self.wall_list = forces.wall_candidates(a["x"][:no], a["radius"][:no], box.walls, box.lo, box.hi,
-                                                st.skin)
+                                                st.wall_reach)
         L["x_build"] = a["x"][:no].copy()
         self.inv_mass = 1.0 / L["mass"]
         self.inv_inertia = 1.0 / (0.4 * L["mass"] * L["radius"] ** 2)
         self.wall_hist = np.ascontiguousarray(L["wall_hist"]).reshape(-1, 3)
+        L["wall_bridge"] = np.ascontiguousarray(L["wall_bridge"])  # the steps write it (WallBridges)
         width = self.width
         self.halo = Halo(comm.native_handles(), comm.left, comm.right, no, self.n_from_left, self.send_left,
                          self.send_right, np.empty((len(self.send_left), width)),

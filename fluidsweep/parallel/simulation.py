@@ -57,6 +57,7 @@ class ParallelSimulation:
         state = self.state
         self.hi = setup.box.hi
         self._local_counts = np.zeros(3)  # contacts (latest), bridges formed, ruptured here
+        self._local_walls = np.zeros(2)  # wall bridges formed, ruptured here
         self._loops = {}  # slab_steps' machine code by (wet, gas on)
         self.step_reductions = 0  # the step loop's reductions (one a step, one an entry)
         options = {**DEFAULTS, **(scene.get("parallel") or {})}
@@ -80,11 +81,15 @@ class ParallelSimulation:
         sl = self.slab
         return self.setup.film(bridge, sl.all.get("liquid"), sl.change)
 
+    def _walls(self, bridge):
+        """The wall bridges' record over the owned particles' state (new at each build), or OFF."""
+        return self.setup.walls(bridge, self.slab.loc["wall_bridge"], self._local_walls)
+
     def _prime(self) -> None:
         sl = self.slab
         worst, _, contacts, formed, _ = integrate.compute_forces(
             sl.particles, sl.lists, self.setup.box, self.setup.contact, self.bridge, None,
-            self._film(self.bridge), self.dt, sl.n_own)
+            self._film(self.bridge), self._walls(self.bridge), self.dt, sl.n_own)
         self._local_counts[:] = contacts, formed, 0
         self.max_overlap = max(self.max_overlap, worst)
 
@@ -121,7 +126,7 @@ class ParallelSimulation:
             halo, drag = sl.halo, sl.loc["gas_drag"] if active else None  # both new at a build
             steps, status, who, worst, contacts, formed, ruptured, refreshes, reductions = steps_loop(
                 sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, self.bridge, drag,
-                self._film(self.bridge), halo, nsteps - done, after_build)
+                self._film(self.bridge), self._walls(self.bridge), halo, nsteps - done, after_build)
             done += steps
             s.step += steps
             s.time = s.step * self.dt
@@ -150,7 +155,7 @@ class ParallelSimulation:
         if key not in self._loops:
             sl, setup = self.slab, self.setup
             args = (sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, bridge, drag,
-                    self._film(bridge), sl.halo, 0, False)
+                    self._film(bridge), self._walls(bridge), sl.halo, 0, False)
             self._loops[key] = integrate.entry_point(slab_step.slab_steps, *args)
         return self._loops[key]
 
@@ -178,7 +183,7 @@ class ParallelSimulation:
     def counts(self) -> Counts:
         """The counters as of the last `sync` (summed over the ranks); rebuilds are the same on all."""
         return Counts(self.contacts, self.max_overlap, self.rebuilds, self.bridges_formed,
-                      self.bridges_ruptured)
+                      self.bridges_ruptured, *self.wall_counts.astype(int).tolist())
 
     def colour_by_side(self) -> None:
         sl = self.slab
@@ -191,6 +196,8 @@ class ParallelSimulation:
             self.gas.sync()  # the whole grid on rank 0, for the outputs
         parts = self.comm.gather(self.slab.part())
         counts = self.comm.sum_(self._local_counts)
+        if self.setup.wall_bridges:
+            self.wall_counts = self.comm.sum_(self._local_walls)
         self.contacts = int(counts[0])
         self.bridges_formed, self.bridges_ruptured = int(counts[1]), int(counts[2])
         self.max_overlap = float(self.comm.max_(np.array([self.max_overlap]))[0])

@@ -83,7 +83,7 @@ def refresh(halo, x, v, w, film):
 
 
 @njit(cache=True)
-def slab_steps(p, lists, box, stepping, contact, bridge, drag, film, halo, nsteps, after_build):
+def slab_steps(p, lists, box, stepping, contact, bridge, drag, film, walls, halo, nsteps, after_build):
     """Up to nsteps DEM steps of this rank's particles `p` (owned rows first, then ghosts), every
     rank together; `after_build`: the last step's drift is done and its list built, its forces
     and last half kick are still to come (they come first, and it is not counted again).
@@ -126,7 +126,8 @@ def slab_steps(p, lists, box, stepping, contact, bridge, drag, film, halo, nstep
                 return steps, MPI_FAILED, -1, worst_run, contacts, formed, ruptured, refreshes, reductions
             refreshes += 1
         pending = False
-        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, film, dt, no)
+        worst, who, contacts, new, broken = compute_forces(p, lists, box, contact, bridge, drag, film, walls,
+                                                           dt, no)
         formed += new
         ruptured += broken
         kick(vo, wo, fo, tqo, inv_mass, inv_inertia, half)

@@ -212,3 +212,43 @@ def bridge_constants(volume, radius, contact_angle):
     vhat = volume / (radius * radius * radius)
     a, b, c = mikami_coefficients(max(vhat, FIT_FLOOR), contact_angle)
     return rupture_distance(radius, vhat, contact_angle), a, b, c, capillary_fit_at_contact(b, c)
+
+
+# Wall bridges (liquid.wall_bridges, README "Wall bridges"): a sphere of radius R and a plane wall.
+@njit(cache=True)
+def wall_bridge_radius(radius):
+    """R_b = 2 R: the harmonic mean 2 R1 R2 / (R1 + R2) of `bridge_radius` as R2 -> infinity. In
+    Derjaguin's approximation a sphere-plane gap h + r^2 / (2 R) is the gap of two spheres of
+    radius 2 R, so the sphere-plane bridge is the pair law (eqs 2-15 to 2-17) at R_b = 2 R and
+    Vhat = V / R_b^3; its contact force tends to 2 pi R_b gamma = 4 pi R gamma, the sphere-plane
+    limit of a vanishing bridge (Orr, Scriven & Rivas 1975)."""
+    return 2.0 * radius
+
+
+@njit(cache=True)
+def wall_lubrication_normal_coefficient(h, radius, viscosity, min_separation):
+    """c_n = 6 pi mu_l R^2 / h_eff, h_eff = max(h, S_o): the c in F = -c_n v_n of a sphere
+    approaching a plane through a liquid, the leading term of Brenner's (1961) exact solution
+    (Cox & Brenner 1967). Not doubled as eq 2-18 is for two spheres (PHYSICS.md 5)."""
+    return 6.0 * math.pi * viscosity * radius * radius / max(h, min_separation)
+
+
+@njit(cache=True)
+def wall_lubrication_tangential_coefficient(h, radius, viscosity, min_separation):
+    """c_t = (8/15 ln(R / h_eff) + 0.9588) 6 pi mu_l R: a sphere translating parallel to a plane
+    at gap h_eff = max(h, S_o) (Goldman, Cox & Brenner 1967, the law eq 2-19 takes at d = 2 h)."""
+    h_eff = max(h, min_separation)
+    return (8.0 / 15.0 * math.log(radius / h_eff) + 0.9588) * 6.0 * math.pi * viscosity * radius
+
+
+@njit(cache=True)
+def wall_capillary_force(h, radius, surface_tension, bridge_volume, contact_angle):
+    """The capillary pull of a sphere-plane bridge of Vhat = V / (2 R)^3 at gap h: `capillary_force`
+    at the bridge radius 2 R (`wall_bridge_radius`)."""
+    return capillary_force(h, wall_bridge_radius(radius), surface_tension, bridge_volume, contact_angle)
+
+
+@njit(cache=True)
+def wall_rupture_distance(radius, bridge_volume, contact_angle):
+    """h_c = 2 R (0.62 theta + 0.99) Vhat^0.34, Vhat = V / (2 R)^3: `rupture_distance` at 2 R."""
+    return rupture_distance(wall_bridge_radius(radius), bridge_volume, contact_angle)

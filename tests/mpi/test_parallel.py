@@ -20,7 +20,7 @@ import pytest
 from fluidsweep import Scene, run
 from fluidsweep.parallel.slabs import DecompositionError, Slabs, bins, place_faces, work_histogram
 
-PHYSICS = ("ids", "x", "v", "w", "f", "tq", "color", "wall_hist", "pairs", "hist", "liquid")
+PHYSICS = ("ids", "x", "v", "w", "f", "tq", "color", "wall_hist", "pairs", "hist", "liquid", "wall_bridge")
 R = 5e-4
 T = 2 * R
 
@@ -69,7 +69,7 @@ def gas_of_particles(n=220, width=0.02, height=0.03, speed=0.4, seed=1, centre_b
     return pos.tolist(), vel.tolist()
 
 
-def colliding_scene(wet=False, conserve=False, **parallel):
+def colliding_scene(wet=False, conserve=False, walls=False, **parallel):
     pos, vel = gas_of_particles()
     data = {
         "domain": {"width": 0.02, "height": 0.03, "thickness": T},
@@ -81,6 +81,8 @@ def colliding_scene(wet=False, conserve=False, **parallel):
         data["liquid"] = {"surface_tension": 0.05, "viscosity": 1e-3}
     if conserve:
         data["liquid"].update(conserve=True, content=0.005)
+    if walls:
+        data["liquid"]["wall_bridges"] = True
     if parallel:
         data["parallel"] = parallel
     return data
@@ -151,11 +153,12 @@ def test_wet_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun):
 @pytest.mark.parametrize("k", [pytest.param(2, marks=pytest.mark.slow), 3,
                                pytest.param(4, marks=pytest.mark.slow)])
 def test_a_conserved_liquid_on_k_ranks_repeats_the_serial_run(tmp_path, k, mpirun):
-    """liquid.conserve (issue 17 item 2): the liquid travels with a migrating particle, a ghost's
-    liquid is refreshed with its position each step, and every bridge draws on the liquid of the
-    step's start, so the bridges that form across a face (from a ghost's liquid) and the liquid of
-    every particle are the serial run's, bit for bit. Three ranks: an interior slab with two faces."""
-    data = colliding_scene(wet=True, conserve=True)
+    """liquid.conserve and liquid.wall_bridges (issue 17 items 2 and 3): the liquid and the wall
+    bridges travel with a migrating particle, a ghost's liquid is refreshed with its position each
+    step, and every bridge draws on the liquid of the step's start, so the bridges that form across
+    a face (from a ghost's liquid), the wall bridges and the liquid of every particle are the serial
+    run's, bit for bit. Three ranks: an interior slab with two faces."""
+    data = colliding_scene(wet=True, conserve=True, walls=True)
     data["run"]["duration"] = 0.004  # 2000 steps, some 350 bridges formed and 300 ruptured
     scene = write_scene(tmp_path, "conserved", data)
     serial = run(scene, tmp_path / "serial", quiet=True)
@@ -163,7 +166,9 @@ def test_a_conserved_liquid_on_k_ranks_repeats_the_serial_run(tmp_path, k, mpiru
     mpirun(k, "run", scene, "--out", tmp_path / "mpi", "--quiet")
     assert_same_run(tmp_path / "serial", tmp_path / "mpi")
     assert state(tmp_path / "mpi")["hist"].shape[1] == 10
-    for key in ("bridges_formed", "bridges_ruptured", "n_bridges_final", "liquid_volume_total"):
+    assert serial.summary["wall_bridges_formed"] > 5
+    for key in ("bridges_formed", "bridges_ruptured", "n_bridges_final", "liquid_volume_total",
+                "wall_bridges_formed", "wall_bridges_ruptured", "n_wall_bridges_final"):
         assert summary(tmp_path / "mpi")[key] == serial.summary[key], key
 
 

@@ -307,9 +307,10 @@ def test_lubrication_normal_scales_as_inverse_separation_and_is_floored():
     )
 
 
-def thin_film_squeeze(eps):
+def thin_film_squeeze(eps, curved=2):
     """Reynolds' thin-film force between two unit spheres at surface gap eps approaching at unit speed,
-    F / (6 pi mu v R), numerically, with the exact spherical gap g(r) = eps + 2 (1 - sqrt(1 - r^2)).
+    F / (6 pi mu v R), numerically, with the exact spherical gap g(r) = eps + 2 (1 - sqrt(1 - r^2))
+    (curved = 1: a unit sphere and a plane, g(r) = eps + 1 - sqrt(1 - r^2)).
 
     Squeeze flow: the flux out through radius r is pi r^2 v = -(2 pi r g^3 / (12 mu)) dp/dr, so
     dp/dr = -6 mu v r / g^3, and with p = 0 at the equator F = int 2 pi r p dr = 6 pi mu v int r^3 / g^3 dr.
@@ -318,7 +319,7 @@ def thin_film_squeeze(eps):
     Microhydrodynamics: the reduced radius R1 R2 / (R1 + R2) = R/2).
     """
     def integrand(x):
-        g = eps + 2.0 * (1.0 - math.sqrt(1.0 - x * x))
+        g = eps + curved * (1.0 - math.sqrt(1.0 - x * x))
         return x**3 / g**3
 
     knee = math.sqrt(eps)  # the film's width
@@ -738,3 +739,100 @@ def test_simultaneous_bridges_draw_on_the_liquid_at_the_start_of_the_step():
         assert kept[0] == pytest.approx(liquid[0] * (1 - 6 * share), rel=1e-15)
         assert set(volumes.values()) == {share * liquid[0] + share * liquid[1]}
     assert results[0][1] == results[1][1]
+
+
+# ----- wall bridges (liquid.wall_bridges): the sphere-plane laws -----------------------------------
+
+
+def toroidal_plane_force(h_hat, v_hat):
+    """F / (pi gamma R) of the toroidal bridge (theta = 0) between a unit sphere and a plane at the
+    gap h_hat, holding the volume v_hat = V / R^3: the meridian arc of radius r1 tangent to the
+    plane (its centre at height r1) and to the sphere at filling angle phi (its centre on the
+    sphere's normal there, at 1 + r1 from the sphere's centre), so r1 = (1 + h - cos phi) /
+    (1 + cos phi); neck radius r2 = (1 + r1) sin phi - r1; gorge method as for two spheres,
+    F / (pi gamma) = r2 + r2^2 / r1; phi from the volume of revolution less the sphere's cap."""
+
+    def geometry(phi):
+        c = math.cos(phi)
+        r1 = (1.0 + h_hat - c) / (1.0 + c)
+        rho = (1.0 + r1) * math.sin(phi)
+        solid = quad(lambda z: math.pi * (rho - math.sqrt(max(r1 * r1 - (z - r1) ** 2, 0.0))) ** 2,
+                     0.0, 1.0 + h_hat - c, epsrel=1e-12)[0]
+        cap = 1.0 - c
+        r2 = rho - r1
+        return solid - math.pi * cap * cap * (3.0 - cap) / 3.0, r2 + r2 * r2 / r1
+
+    phi = brentq(lambda p: geometry(p)[0] - v_hat, 1e-4, 1.2, xtol=1e-14)
+    return geometry(phi)[1]
+
+
+def test_toroidal_plane_bridge_tends_to_the_sphere_plane_limit():
+    """The reference's own check: a vanishing sphere-plane bridge pulls with 4 pi R gamma (Orr,
+    Scriven & Rivas 1975), its force falling like the pair's as the volume grows."""
+    assert toroidal_plane_force(0.0, 1e-7) == pytest.approx(4.0, rel=0.01)
+    assert toroidal_plane_force(0.0, 1e-3) < toroidal_plane_force(0.0, 1e-5) < 4.0
+
+
+# The wall law (the pair fit at R_b = 2 R, Vhat = V / (2 R)^3) against the toroidal sphere-plane
+# bridge, theta = 0, over 0 <= h < 0.9 h_c (37 gaps), measured: 2.9-4.5 % above at contact; at
+# most 34 % (V = 1e-4 R^3), 19.5 % (1e-3) and 15 % (1e-2) apart in mid-range, where the pair fit
+# also departs most from the exact meniscus (FIT_ENVELOPE); the work of rupture within 2.7, 1.8
+# and 6.7 %. Both are approximations (the toroidal one a few per cent from the exact meniscus at
+# small volumes). Tolerances: 5 % at contact, the measured envelope plus 1 %, 8 % on the work.
+WALL_ENVELOPE = {1e-4: 0.35, 1e-3: 0.21, 1e-2: 0.16}
+
+
+@pytest.mark.parametrize("volume", [1e-4, 1e-3, 1e-2])
+def test_wall_capillary_force_matches_the_toroidal_sphere_plane_bridge(volume):
+    from fluidsweep.physics.bridges import wall_capillary_force, wall_rupture_distance
+
+    v_hat = volume / 8.0  # over (2 R)^3
+    h_c = wall_rupture_distance(R, v_hat, 0.0)
+    assert h_c == rupture_distance(2.0 * R, v_hat, 0.0)
+    hs = np.linspace(0.0, 0.9 * h_c, 37)
+    fit = np.array([wall_capillary_force(h, R, GAMMA, v_hat, 0.0) for h in hs]) / (math.pi * R * GAMMA)
+    assert np.all(np.diff(fit) < 0.0)
+    assert fit[0] == capillary_force(0.0, 2.0 * R, GAMMA, v_hat, 0.0) / (math.pi * R * GAMMA)
+    toroidal = np.array([toroidal_plane_force(h / R, volume) for h in hs])
+    assert fit[0] == pytest.approx(toroidal[0], rel=0.05)
+    np.testing.assert_allclose(fit, toroidal, rtol=WALL_ENVELOPE[volume])
+    assert simpson(fit, x=hs) == pytest.approx(simpson(toroidal, x=hs), rel=0.08)
+
+
+@pytest.mark.parametrize("h_hat", [1e-4, 1e-3, 4e-3])
+def test_wall_lubrication_normal_is_reynolds_sphere_plane(h_hat):
+    """F = 6 pi mu R^2 v / h (Brenner 1961's leading term): the thin film between a sphere and a
+    plane with the exact gap departs from it by 2.4-2.6 (h/R) ln(R/h) (measured at h = 1e-4 to
+    4e-3 R: the gap's curvature beyond the parabola, more than between two spheres' 1.4):
+    tolerance 3 (h/R) ln(R/h)."""
+    from fluidsweep.physics.bridges import wall_lubrication_normal_coefficient
+
+    mu, v_n = 1e-3, 0.1
+    h = h_hat * R
+    tolerance = 3.0 * h_hat * math.log(1.0 / h_hat)
+    film = 6.0 * math.pi * mu * v_n * R * thin_film_squeeze(h_hat, curved=1)
+    coefficient = wall_lubrication_normal_coefficient(h, R, mu, 1e-3 * h)
+    assert coefficient * v_n == pytest.approx(film, rel=tolerance)
+    assert coefficient == pytest.approx(6.0 * math.pi * mu * R * R / h, rel=1e-15)
+    floor = wall_lubrication_normal_coefficient(S_O, R, mu, S_O)
+    for below in (0.5 * S_O, 0.0, -0.01 * R):
+        assert wall_lubrication_normal_coefficient(below, R, mu, S_O) == floor
+
+
+def test_wall_lubrication_tangential_is_goldman_cox_brenner():
+    """The logarithm's slope is the sliding thin film's (sphere and plane, 8/15, to 0.5 %), the
+    constant Goldman, Cox & Brenner's printed 0.9588 at d = h (not the pair law's 2 h)."""
+    from fluidsweep.physics.bridges import wall_lubrication_tangential_coefficient
+
+    mu = 1e-3
+    unit = 6.0 * math.pi * mu * R
+    h1, h2 = 1e-4, 1e-5
+    film = (sliding_thin_film(h1) - sliding_thin_film(h2)) / math.log(h1 / h2)
+    c1, c2 = (wall_lubrication_tangential_coefficient(h * R, R, mu, 1e-9 * R) for h in (h1, h2))
+    assert (c2 - c1) / (unit * math.log(h1 / h2)) == pytest.approx(film, rel=0.005)
+    for h in (S_O, 1e-5, 1e-4):
+        goldman = 8.0 / 15.0 * math.log(R / h) + 0.9588
+        coefficient = wall_lubrication_tangential_coefficient(h, R, mu, S_O)
+        assert coefficient / unit == pytest.approx(goldman, rel=1e-14)
+    assert wall_lubrication_tangential_coefficient(0.0, R, mu, S_O) == (
+        wall_lubrication_tangential_coefficient(S_O, R, mu, S_O))

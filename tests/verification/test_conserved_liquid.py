@@ -1,10 +1,11 @@
 """The conserved liquid (liquid.conserve, issue 17 item 2; README "Conserved liquid").
 
 A wet pour: 220 spheres of 1 mm thrown about a small planar box at 0.8 m/s under gravity, each
-carrying 0.5 % of its volume in liquid, form and rupture some 1700 bridges each way in 0.03 s. The
-liquid in the particles plus the bridges stays what it was; per particle it moves with the
-bridges; the run resumes bit for bit; a liquid that no particle carries forms no bridge and gives
-the dry run's bits. (K ranks against one: tests/mpi/test_parallel.py.)
+carrying 0.5 % of its volume in liquid, form and rupture some 1700 bridges each way in 0.03 s
+(with liquid.wall_bridges also 150 with the walls). The liquid in the particles plus the bridges
+stays what it was; per particle it moves with the bridges; the run resumes bit for bit; a liquid
+that no particle carries forms no bridge and gives the dry run's bits. (K ranks against one:
+tests/mpi/test_parallel.py.)
 """
 
 import math
@@ -22,7 +23,7 @@ T = 2 * R
 CONTENT = 0.005
 
 
-def pour_scene(content=CONTENT, liquid=True, duration=0.03, n=220, speed=0.8) -> Scene:
+def pour_scene(content=CONTENT, liquid=True, duration=0.03, n=220, speed=0.8, walls=False) -> Scene:
     """n spheres on a loose planar grid with random velocities in a 20 x 30 mm box."""
     rng = np.random.default_rng(1)
     nx = int((0.02 - 4 * R) / (2.6 * R))
@@ -38,13 +39,14 @@ def pour_scene(content=CONTENT, liquid=True, duration=0.03, n=220, speed=0.8) ->
         "run": {"duration": duration, "output_interval": duration / 10},
     }
     if liquid:
-        data["liquid"] = {"surface_tension": 0.02, "conserve": True, "content": content}
+        data["liquid"] = {"surface_tension": 0.02, "conserve": True, "content": content,
+                          "wall_bridges": walls}
     return Scene.from_dict(data)
 
 
-@pytest.fixture(scope="module")
-def pour(tmp_path_factory):
-    scene = pour_scene()
+@pytest.fixture(scope="module", params=[False, True], ids=["pairs", "walls"])
+def pour(tmp_path_factory, request):
+    scene = pour_scene(walls=request.param)
     result = run(scene, tmp_path_factory.mktemp("pour") / "run", quiet=True)
     assert result.summary["status"] == "ok"
     return scene, result
@@ -60,6 +62,8 @@ def test_the_liquid_is_conserved_over_thousands_of_bridges(pour):
     scene, result = pour
     s = result.summary
     assert s["bridges_formed"] > 1500 and s["bridges_ruptured"] > 1500
+    walls = scene["liquid"]["wall_bridges"]
+    assert (s.get("wall_bridges_formed", 0) > 100 and s["wall_bridges_ruptured"] > 100) == walls
     n = scene["particles"]["count"]
     initial = n * CONTENT * 4.0 / 3.0 * math.pi * R**3
     totals = result.timeseries["liquid_volume_total"].to_numpy()
@@ -69,7 +73,12 @@ def test_the_liquid_is_conserved_over_thousands_of_bridges(pour):
     state, _ = read_checkpoint(result.path / "checkpoint.h5")
     bridged = state.hist[:, 3] != 0.0
     assert s["n_bridges_final"] == bridged.sum() > 20
-    assert math.fsum(state.liquid) + math.fsum(state.hist[:, 4]) == s["liquid_volume_total"]
+    in_walls = state.wall_bridge[:, :, 1].ravel() if walls else []
+    held = math.fsum(state.liquid) + math.fsum(state.hist[:, 4]) + math.fsum(in_walls)
+    assert held == s["liquid_volume_total"]
+    if walls:  # a wall bridge holds at most bridge_volume (2 R)^3
+        assert s["n_wall_bridges_final"] == np.count_nonzero(state.wall_bridge[:, :, 0]) > 5
+        assert 0 < max(in_walls) <= 1e-3 * (2 * R) ** 3 * (1 + 1e-12)
     assert (state.liquid >= 0).all() and np.ptp(state.liquid) > 0.1 * initial / n
     volumes = state.hist[bridged, 4]
     assert (volumes > 0).all() and volumes.max() <= 1e-3 * R**3 * (1 + 1e-12)
@@ -96,8 +105,9 @@ def test_a_resumed_run_repeats_the_uninterrupted_one_bit_for_bit(pour, tmp_path)
         if name != "x_build":  # the resume's extra list build; it never enters a force
             np.testing.assert_array_equal(array, b.arrays()[name], err_msg=name)
     pd.testing.assert_frame_equal(resumed.timeseries, full.timeseries, check_exact=True)
-    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total"):
-        assert resumed.summary[key] == full.summary[key], key
+    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total", "wall_bridges_formed",
+                "wall_bridges_ruptured"):
+        assert resumed.summary.get(key) == full.summary.get(key), key
 
 
 def test_particles_without_liquid_form_no_bridge(tmp_path):
