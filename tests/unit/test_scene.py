@@ -448,15 +448,18 @@ def test_rolling_friction_is_neutral_at_zero():
 
 
 def test_conserved_liquid_keys_are_neutral_at_their_off_values():
-    """liquid.conserve and liquid.content came after the pins (issue 17): given at false and 0 the
-    hashes stay, a conserved liquid changes them."""
-    off = {"liquid.conserve": False, "liquid.content": 0.0}
+    """liquid.conserve, liquid.content and liquid.wall_bridges came after the pins (issue 17): given
+    at false and 0 the hashes stay, a conserved liquid or wall bridges change them."""
+    off = {"liquid.conserve": False, "liquid.content": 0.0, "liquid.wall_bridges": False}
     for name in PINNED:
         assert pinned_scene(name, off).hash() == PINNED[name], name
     on = pinned_scene("every table", {"liquid.conserve": True, "liquid.content": 0.01})
     assert on.hash() != PINNED["every table"]
     assert Scene.from_dict(on.to_dict()).hash() == on.hash()
     assert on.effects == ("dem", "bridges", "conserved_liquid", "gas")
+    walls = pinned_scene("every table", {"liquid.wall_bridges": True})
+    assert walls.hash() not in (PINNED["every table"], on.hash())
+    assert walls.effects == ("dem", "bridges", "wall_bridges", "gas")
 
 
 @pytest.mark.parametrize("overrides, message", [
