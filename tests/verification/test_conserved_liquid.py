@@ -124,3 +124,22 @@ def test_particles_without_liquid_form_no_bridge(tmp_path):
     b, _ = read_checkpoint(none.path / "checkpoint.h5")
     for name in ("x", "v", "w", "f", "tq", "wall_hist"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_liquid_added_at_the_gas_start_is_drawn_then(tmp_path):
+    """liquid.added_at = "gas" with a conserved liquid and wall bridges: the pour falls dry (no
+    bridge, every particle's liquid untouched) for 20 ms, then the pairs within S_o of contact and the
+    particles on the floor draw their bridges from it at the gas start; the total is kept."""
+    scene = Scene.from_toml("test-bed", {
+        "liquid.surface_tension": 0.02, "liquid.added_at": "gas", "liquid.conserve": True,
+        "liquid.content": CONTENT, "liquid.wall_bridges": True, "run.settle_time": 0.02,
+        "run.duration": 0.002, "run.output_interval": 0.002})
+    result = run(scene, tmp_path / "run", quiet=True)
+    ts, s = result.timeseries, result.summary
+    settle = ts["step"] < round(0.02 / s["dem_dt"])  # the gas start's output has its bridges
+    assert (ts.loc[settle, "n_bridges"] == 0).all() and (ts.loc[settle, "n_wall_bridges"] == 0).all()
+    assert ts["n_bridges"].iloc[-1] > 20 and s["n_wall_bridges_final"] > 3
+    initial = scene["particles"]["count"] * CONTENT * 4.0 / 3.0 * math.pi * R**3
+    np.testing.assert_allclose(ts["liquid_volume_total"], initial, rtol=1e-12, atol=0)
+    state, _ = read_checkpoint(result.path / "checkpoint.h5")
+    assert state.liquid.min() < 0.9 * initial / scene["particles"]["count"]  # drawn from
