@@ -83,12 +83,7 @@ def initial_state(scene: Scene) -> DemState:
             p["count"], p["radius"], d["width"], d["height"], d["thickness"], scene["run"]["seed"]
         )
     v = np.asarray(p["velocities"], dtype=float).reshape(-1, 3) if p["velocities"] else 0 * x
-    state = DemState.new(x, v, p["radius"], p["density"])
-    if "conserved_liquid" in scene.effects:  # liquid.content of each particle's own volume
-        state.liquid = scene["liquid"]["content"] * (4.0 / 3.0 * math.pi * state.radius**3)
-    if "wall_bridges" in scene.effects:
-        state.wall_bridge = np.zeros((state.n, 6, forces.WALL_BRIDGE_WIDTH))
-    return state
+    return DemState.new(x, v, p["radius"], p["density"])
 
 
 def is_planar(scene: Scene, state: DemState) -> bool:
@@ -344,6 +339,11 @@ def attach_setup(stepper, scene: Scene, state: DemState | None, gas_state, gas_p
     stepper.dt, stepper.dt_info, stepper.planar = setup.dt, setup.dt_info, setup.planar
     if state.hist.shape[1] != setup.hist_width:  # a state of a dry scene going on wet, or back
         state.hist = _history_columns(state.hist, setup.hist_width)
+    walls = forces.WALL_BRIDGE_WIDTH if setup.wall_bridges else 0
+    if state.wall_bridge.shape[2] != walls:  # a state of a scene without wall bridges, or back
+        state.wall_bridge = np.zeros((state.n, 6, walls))
+    if setup.conserve and state.step == 0 and not state.liquid.any():  # a new state: liquid.content
+        state.liquid = scene["liquid"]["content"] * (4.0 / 3.0 * math.pi * state.radius**3)
     stepper.state = state
     stepper.bridge = setup.bridge_at(state.step)
     stepper.gas = gas_phase(scene, setup.dt) if "gas" in setup.effects else None

@@ -16,6 +16,8 @@ import pandas as pd
 import pytest
 
 from fluidsweep import Scene, run
+from fluidsweep.dem.state import DemState
+from fluidsweep.engine import Simulation
 from fluidsweep.io.checkpoint import read_checkpoint
 
 R = 5e-4
@@ -143,3 +145,15 @@ def test_liquid_added_at_the_gas_start_is_drawn_then(tmp_path):
     np.testing.assert_allclose(ts["liquid_volume_total"], initial, rtol=1e-12, atol=0)
     state, _ = read_checkpoint(result.path / "checkpoint.h5")
     assert state.liquid.min() < 0.9 * initial / scene["particles"]["count"]  # drawn from
+
+
+def test_a_new_state_from_elsewhere_gets_the_scenes_liquid_and_wall_columns():
+    """A state made without the scene (`DemState.new`, as the benches make theirs) is given each
+    particle's liquid.content and the wall bridges' columns when a stepper takes it at step 0."""
+    scene = pour_scene(walls=True, duration=0.001)
+    x = np.asarray(scene["particles"]["positions"])
+    sim = Simulation(scene, DemState.new(x, np.zeros_like(x), R, 2600.0))
+    assert sim.state.wall_bridge.shape == (len(x), 6, 7)
+    np.testing.assert_allclose(sim.state.liquid, CONTENT * 4.0 / 3.0 * math.pi * R**3, rtol=1e-15)
+    dry = Simulation(pour_scene(liquid=False, duration=0.001), sim.state)  # and back
+    assert dry.state.wall_bridge.shape == (len(x), 6, 0)
