@@ -257,7 +257,7 @@ def _floored(r_bridge, mu_l, s_o):
 def pair_forces_wet(x, v, w, radius, mass, pairs, hist, f, tq, contact, bridge, film, dt, n_own):
     """Contact plus liquid-bridge forces of every pair (PHYSICS.md 5); hist[p, 3] = 1 marks a bridge.
 
-    A bridge forms when the pair touches (separation h <= 0), never with a wall, and lasts while
+    A bridge forms when the pair touches (separation h <= 0) (a wall's: `_wall_bridge`), and lasts while
     h <= h_c = R (0.62 theta + 0.99) Vhat^0.34 (eq 2-17, R the harmonic mean radius); after
     rupture the pair is dry until it touches again. While it lasts it adds, along n, the capillary
     pull F_c(h) (eqs 2-15, 2-16) and the normal lubrication -c_n(h) v_n (eq 2-18), and the
@@ -543,11 +543,13 @@ def _wall_bridge(i, k, h, nx, ny, nz, v, w, r, m, f, tq, wet, bridge, film, dt):
     else:
         pull = capillary_force_fit(h, r_b, gamma, state[row, 3], state[row, 4], state[row, 5])
         factor = 1.0
-    vcx, vcy, vcz = _wall_velocity(v, w, i, r, nx, ny, nz)
-    vn = vcx * nx + vcy * ny + vcz * nz
-    c_t = factor * wall_lubrication_tangential_coefficient(h, r, mu_l, s_o)
-    c_n = factor * wall_lubrication_normal_coefficient(h, r, mu_l, s_o)
-    lx, ly, lz, damper = _lubrication(c_t, c_n, vcx, vcy, vcz, vn, nx, ny, nz, m, dt)
+    lx = ly = lz = damper = 0.0
+    if factor != 0.0:  # not the overlap's lubrication of liquid.contact_lubrication "off"
+        vcx, vcy, vcz = _wall_velocity(v, w, i, r, nx, ny, nz)
+        vn = vcx * nx + vcy * ny + vcz * nz
+        c_t = factor * wall_lubrication_tangential_coefficient(h, r, mu_l, s_o)
+        c_n = factor * wall_lubrication_normal_coefficient(h, r, mu_l, s_o)
+        lx, ly, lz, damper = _lubrication(c_t, c_n, vcx, vcy, vcz, vn, nx, ny, nz, m, dt)
     f_n = -pull - damper
     f[i, 0] += f_n * nx + lx
     f[i, 1] += f_n * ny + ly
