@@ -10,6 +10,9 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+
+from fluidsweep import sizes
 from fluidsweep.dem.records import BridgeParams, ContactParams
 from fluidsweep.physics import bridges
 
@@ -89,6 +92,9 @@ def hertz_contact_time(m_eff: float, r_eff: float, e_eff: float, speed: float) -
     return 2.0 * 1.4716 * a_max / speed
 
 
+PAIR_RADII = 33  # partners of the smallest sphere that the bounds of unequal spheres try
+
+
 @dataclass(frozen=True)
 class Material:
     """The constants the contact kernels need, for one material and its walls."""
@@ -102,6 +108,9 @@ class Material:
     damping_c: float
     tangential_damping: bool
     rolling_friction: float = 0.0
+    # the smallest and largest radius of a bed of unequal spheres (particles.radius_distribution);
+    # None: every sphere has `radius`
+    radius_range: tuple[float, float] | None = None
 
     @classmethod
     def from_scene(cls, scene) -> Material:
@@ -122,6 +131,7 @@ class Material:
             damping_c=c,
             tangential_damping=p["tangential_damping"],
             rolling_friction=p["rolling_friction"],
+            radius_range=None if p["radius_distribution"] is None else sizes.radius_range(scene),
         )
 
     @property
@@ -144,15 +154,37 @@ class Material:
         return ContactParams(float(e_star), float(g_star), float(self.damping_c), float(c_t),
                              float(self.friction), float(self.rolling_friction))
 
+    def sphere_mass(self, radius):
+        return self.density * 4.0 / 3.0 * math.pi * radius**3
+
+    def pairs_of_smallest(self) -> list[tuple[float, float]]:
+        """(m*, R*) of the smallest sphere paired with each of `PAIR_RADII` radii from itself to the
+        largest (geometric steps), for the bounds of a bed of unequal spheres: at a fixed radius
+        ratio a pair's contact time and lubrication bound scale as a power of its size, so the
+        smallest sphere's pairs hold the minimum; which partner is worst depends on the law."""
+        lo, hi = self.radius_range
+        m1 = self.sphere_mass(lo)
+        out = []
+        for r2 in map(float, np.geomspace(lo, hi, PAIR_RADII)):
+            m2 = self.sphere_mass(r2)
+            out.append((m1 * m2 / (m1 + m2), lo * r2 / (lo + r2)))
+        return out
+
     def time_step_bounds(self, speed: float) -> dict[str, float]:
-        """The stability bounds on dt: Rayleigh time and Hertz contact time at `speed`."""
+        """The stability bounds on dt: Rayleigh time and Hertz contact time at `speed`; for unequal
+        spheres (`radius_range`) the smallest sphere's Rayleigh time and the shortest contact time
+        of the smallest sphere's pairs (`pairs_of_smallest`)."""
         e_star, _ = self.pair_constants()
-        m = self.mass
+        if self.radius_range is None:
+            m = self.mass
+            r, t_c = self.radius, hertz_contact_time(m / 2, self.radius / 2, e_star, speed)
+        else:
+            r = self.radius_range[0]
+            t_c = min(hertz_contact_time(m_star, r_star, e_star, speed)
+                      for m_star, r_star in self.pairs_of_smallest())
         return {
-            "rayleigh_time": rayleigh_time(
-                self.radius, self.density, self.shear_modulus, self.poisson_ratio
-            ),
-            "hertz_contact_time": hertz_contact_time(m / 2, self.radius / 2, e_star, speed),
+            "rayleigh_time": rayleigh_time(r, self.density, self.shear_modulus, self.poisson_ratio),
+            "hertz_contact_time": t_c,
         }
 
 
@@ -200,12 +232,22 @@ class Liquid:
         M^-1 C is 8 c_n / m, kappa = 4) need b < 2/3, a third of the isolated pair's explicit limit
         2 m* / c_n(S_o) (`physics.bridges.lubrication_time_step_bound`).
 
+        For unequal spheres the bound is the least over the smallest sphere's pairs
+        (`Material.pairs_of_smallest`): 2 m* / c_n(S_o) at the pair's bridge radius, the harmonic
+        mean, over the same 3 of the close-packed equal spheres (a small sphere wedged among large
+        ones is not that packing: the factor is the equal-sphere one, not derived for mixtures).
+
         The bound is the same whatever liquid.contact_lubrication says: with "off" (or "scaled")
         the overlapping pairs lose (or weaken) their damper, but a pair at 0 <= h <= S_o keeps
         c_n(S_o), the largest coefficient, so a bed can still hold bridges at the floor.
         """
-        single = bridges.lubrication_time_step_bound(0.5 * material.mass, material.radius, self.viscosity,
-                                                     self.min_separation)
+        if material.radius_range is None:
+            single = bridges.lubrication_time_step_bound(0.5 * material.mass, material.radius, self.viscosity,
+                                                         self.min_separation)
+        else:  # unequal spheres: the smallest sphere's pairs, each at its harmonic bridge radius 2 R*
+            single = min(bridges.lubrication_time_step_bound(m_star, 2.0 * r_star, self.viscosity,
+                                                             self.min_separation)
+                         for m_star, r_star in material.pairs_of_smallest())
         return float(single / 3.0)
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from fluidsweep import sizes
 from fluidsweep.errors import SceneError
 from fluidsweep.schema import (
     NUMBER,
@@ -134,6 +135,11 @@ SCHEMA: dict[str, dict[str, tuple]] = {
             '"restitution": damping calibrated to give e; "critical": the thesis\' c = 2',
         ),
         "tangential_damping": (bool, True, None, "damp the tangential spring with the same c(e)"),
+        "radius_distribution": (dict, None, None,
+                                'radii drawn from a distribution (fluidsweep.sizes): {kind = "uniform", min, '
+                                'max}, {kind = "lognormal", median, geometric_sd, min, max} or {kind = '
+                                '"explicit", radii = [...]}; radius is then the reference radius of the '
+                                "derived numbers. Omitted: every sphere has particles.radius"),
         "positions": (list, None, _vectors, "explicit centres [[x, y, z], ...]; skips the pour"),
         "velocities": (list, None, _vectors, "explicit velocities [[vx, vy, vz], ...]"),
     },
@@ -233,7 +239,7 @@ OPTIONAL_TABLES = ("gas", "parallel")
 # with which the physics is what it was before the key existed. Scene.hash leaves such a key out while
 # it has that value. An off value may never change, and a key already hashed may never be added here.
 NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0, "liquid.conserve": False, "liquid.content": 0.0,
-                           "liquid.wall_bridges": False}
+                           "liquid.wall_bridges": False, "particles.radius_distribution": None}
 
 
 def resolve(data: dict[str, Any]) -> dict[str, Any]:
@@ -245,20 +251,46 @@ def resolve(data: dict[str, Any]) -> dict[str, Any]:
         if table in OPTIONAL_TABLES and table not in data:
             continue
         out[table] = check_table(table, data.get(table, {}), keys)
+    _check_sizes(out["particles"])
     _check_consistency(out)
     return out
 
 
+def _check_sizes(p: dict[str, Any]) -> None:
+    """A radius distribution, checked (`sizes.check`), and particles.radius, its reference radius
+    (the derived numbers' R), within the distribution's range."""
+    if p["radius_distribution"] is None:
+        return
+    p["radius_distribution"] = spec = sizes.check(p["radius_distribution"])
+    lo, hi = sizes.bounds(spec)
+    if not lo <= p["radius"] <= hi:
+        raise SceneError(
+            f"particles.radius = {p['radius']}: with particles.radius_distribution it is the reference "
+            f"radius of the derived numbers (Bo_g, Ca_g, u_mf) and must lie within the distribution's "
+            f"{lo:.6g} to {hi:.6g} m; set it, e.g. to the mean {sizes.mean(spec):.6g} m"
+        )
+
+
 def _check_consistency(s: dict[str, Any]) -> None:
     d, p, r = s["domain"], s["particles"], s["run"]
-    radius = p["radius"]
-    if 2 * radius > d["thickness"] * (1 + 1e-12):
+    radius, spec = p["radius"], p["radius_distribution"]
+    r_min, r_max = (radius, radius) if spec is None else sizes.bounds(spec)
+    name = "particles.radius" if spec is None else "the largest radius"
+    if 2 * r_max > d["thickness"] * (1 + 1e-12):
         raise SceneError(
-            f"particles.radius = {radius}: the diameter {2 * radius} exceeds domain.thickness = "
+            f"{name} = {r_max}: the diameter {2 * r_max} exceeds domain.thickness = "
             f"{d['thickness']}; make the box at least one diameter thick"
         )
-    if 2 * radius > d["width"] or 2 * radius > d["height"]:
-        raise SceneError("particles.radius: a particle does not fit in the box; enlarge [domain]")
+    if r_min < r_max and d["thickness"] < 2 * (r_min + r_max):
+        raise SceneError(
+            f"domain.thickness = {d['thickness']} m with particles.radius_distribution (radii "
+            f"{r_min:.4g} to {r_max:.4g} m): a box thinner than the smallest plus the largest diameter "
+            f"({2 * (r_min + r_max):.4g} m) holds the spheres in one layer, the pseudo-2D planar geometry "
+            "(PHYSICS.md 1), which is exact only when every sphere's diameter is the thickness; make the "
+            f"box at least {2 * (r_min + r_max):.4g} m thick (a quasi-2D bed), or leave the distribution out"
+        )
+    if 2 * r_max > d["width"] or 2 * r_max > d["height"]:
+        raise SceneError(f"{name}: a particle does not fit in the box; enlarge [domain]")
     pos, vel = p["positions"], p["velocities"]
     if pos is not None:
         if p["count"] is not None and p["count"] != len(pos):
@@ -267,11 +299,15 @@ def _check_consistency(s: dict[str, Any]) -> None:
                 "omit count or make them agree"
             )
         p["count"] = len(pos)
-        _check_positions(pos, radius, d)
     elif p["count"] is None:
-        raise SceneError("particles.count is required unless particles.positions is given")
+        if spec is None or spec["kind"] != "explicit":
+            raise SceneError("particles.count is required unless particles.positions is given")
+        p["count"] = len(spec["radii"])
+    radii = radius if spec is None else sizes.sample(spec, p["count"], r["seed"])  # checks explicit radii
+    if pos is not None:
+        _check_positions(pos, radii, d)
     elif p["count"] > 0:
-        lattice_geometry(p["count"], radius, d["width"], d["height"], d["thickness"])
+        lattice_geometry(p["count"], r_max, d["width"], d["height"], d["thickness"])
     if vel is not None:
         if pos is None:
             raise SceneError("particles.velocities needs particles.positions (one per particle)")
@@ -282,7 +318,7 @@ def _check_consistency(s: dict[str, Any]) -> None:
     _check_liquid(s["liquid"])
     gas = s.get("gas")
     if gas is not None and gas["cells"] is None:
-        nx = max(2, math.floor(d["width"] / (6.0 * radius)))  # cells at least 3 diameters wide
+        nx = max(2, math.floor(d["width"] / (6.0 * r_max)))  # cells at least 3 (largest) diameters wide
         gas["cells"] = [nx, max(2, round(d["height"] / (d["width"] / nx)))]
     if r["output_interval"] is None:
         total = r["settle_time"] + r["duration"]
@@ -303,13 +339,15 @@ def _check_liquid(q: dict[str, Any]) -> None:
 
 
 def _check_positions(pos, radius, d) -> None:
+    """Every sphere inside the box and none overlapping another; radius: one, or one per sphere."""
     import numpy as np
 
     x = np.asarray(pos, dtype=float).reshape(-1, 3)
+    r = np.broadcast_to(np.asarray(radius, dtype=float), (len(x),))[:, None]
     box = np.array([d["width"], d["height"], d["thickness"]])
-    tol = 1e-9 * radius
-    low = x - radius < -tol
-    high = x + radius > box + tol
+    tol = 1e-9 * r
+    low = x - r < -tol
+    high = x + r > box + tol
     if low.any() or high.any():
         i = int(np.nonzero((low | high).any(axis=1))[0][0])
         raise SceneError(
@@ -319,12 +357,15 @@ def _check_positions(pos, radius, d) -> None:
     if len(x) > 1:
         from scipy.spatial import cKDTree
 
-        pairs = cKDTree(x).query_pairs(2 * radius * (1 - 1e-9), output_type="ndarray")
+        r = r[:, 0]
+        pairs = cKDTree(x).query_pairs(2 * r.max() * (1 - 1e-9), output_type="ndarray")
+        gap = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) if len(pairs) else np.zeros(0)
+        pairs = pairs[gap < (r[pairs[:, 0]] + r[pairs[:, 1]]) * (1 - 1e-9)] if len(pairs) else pairs
         if len(pairs):
             i, j = (int(v) for v in pairs[0])
             raise SceneError(
                 f"particles.positions[{i}] and [{j}] overlap (centres "
-                f"{np.linalg.norm(x[i] - x[j]):.6g} m apart, less than one diameter); "
+                f"{np.linalg.norm(x[i] - x[j]):.6g} m apart, less than the sum of their radii); "
                 f"{len(pairs)} overlapping pair(s) in all"
             )
 
@@ -546,4 +587,6 @@ def _toml_value(v) -> str:
         return json.dumps(v)
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(f"cannot write {v!r} as TOML")

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from fluidsweep import sizes
 from fluidsweep.coupling.exchange import drag_state, gas_coefficients, particle_fields, void_fraction
 from fluidsweep.dem.records import GasCoupling
 from fluidsweep.gas import GasProperties, GasState, Grid, SimpleControls, pressure_drop, step
@@ -46,7 +47,7 @@ def choose_substeps(scene, dem_dt: float) -> tuple[int, str]:
     bounds = {f"gas Courant number {AUTO_COURANT:g} at U / {EPS_PACKED:g}":
               AUTO_COURANT * cell / u if u > 0 else math.inf}
     if p["count"]:
-        r = p["radius"]
+        r = sizes.radius_range(scene)[0]  # the smallest sphere relaxes fastest (m / K ~ d^2)
         law = DRAG_LAWS.index(g["drag"])
         k = particle_drag_coefficient(EPS_PACKED, u, r, g["density"], g["viscosity"], law)
         bounds[f"{AUTO_RELAXATION:g} of the drag relaxation time"] = (
@@ -80,7 +81,7 @@ class GasPhase:
         self.last_report = None
         self.fields = None  # eps, u_x, dp/dx, u_y, dp/dy on their node sets, once the gas is on
         cell = min(self.grid.dx, self.grid.dy)
-        diameter = 2.0 * scene["particles"]["radius"]
+        diameter = 2.0 * sizes.radius_range(scene)[1]  # the largest sphere's
         self.warnings = []
         if scene["particles"]["count"] and cell < MIN_CELL_DIAMETERS * diameter:
             self.warnings.append(

@@ -24,6 +24,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from fluidsweep import sizes
 from fluidsweep.coupling.gas_phase import GasPhase
 from fluidsweep.dem import forces, integrate
 from fluidsweep.dem.fill import lattice
@@ -74,16 +75,18 @@ def choose_time_step(scene: Scene, material: Material, liquid: Liquid | None = N
 
 
 def initial_state(scene: Scene) -> DemState:
-    """Explicit positions and velocities from the scene, or the perturbed lattice at rest."""
+    """Explicit positions and velocities from the scene, or the perturbed lattice at rest; the
+    radii of particles.radius_distribution where the scene has one (`sizes.radii`)."""
     d, p = scene["domain"], scene["particles"]
+    radius = sizes.radii(scene)
     if p["positions"] is not None:
         x = np.asarray(p["positions"], dtype=float).reshape(-1, 3)
     else:
-        x = lattice(
-            p["count"], p["radius"], d["width"], d["height"], d["thickness"], scene["run"]["seed"]
-        )
+        mixed = isinstance(radius, np.ndarray)
+        x = lattice(p["count"], sizes.radius_range(scene)[1], d["width"], d["height"], d["thickness"],
+                    scene["run"]["seed"], radius if mixed else None)
     v = np.asarray(p["velocities"], dtype=float).reshape(-1, 3) if p["velocities"] else 0 * x
-    return DemState.new(x, v, p["radius"], p["density"])
+    return DemState.new(x, v, radius, p["density"])
 
 
 def is_planar(scene: Scene, state: DemState) -> bool:
@@ -121,7 +124,9 @@ class Setup:
         wet_width = forces.HIST_CONSERVED if self.conserve else forces.HIST_WET
         self.hist_width = wet_width if wet else forces.HIST_DRY
         skin = n["neighbor_skin"] * 2.0 * p["radius"]
-        reach = skin + (self.liquid.rupture_distance(p["radius"]) if wet else 0.0)
+        # the largest bridge (harmonic mean) radius is the largest sphere's
+        r_max = float(state.radius.max()) if state.n else p["radius"]
+        reach = skin + (self.liquid.rupture_distance(r_max) if wet else 0.0)
         n_ids = int(state.ids.max()) + 1 if state.n else 1
         self.wall_bridges = "wall_bridges" in self.effects
         q = scene["liquid"]

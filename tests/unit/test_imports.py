@@ -6,7 +6,8 @@ The layers, lowest first; a module may import its own layer and the layers below
 
  1. errors, _jitcache, progress: leaves that import nothing of the package.
  2. schema: the checked tables of keys that the scene and the study file share.
- 3. scene (and the built-in scenes): the validated input, and the pour's geometry it checks.
+ 3. scene (and the built-in scenes), sizes: the validated input, the pour's geometry it checks and
+    the radii of its size distribution.
  4. physics, dem.records: the force laws as pure functions, and the named records the kernels take
     (a leaf of types that materials, coupling and dem share, whatever package holds it).
  5. materials, numbers: constants and dimensionless numbers derived from a scene and the laws.
@@ -41,7 +42,7 @@ PACKAGE = "fluidsweep"
 LAYERS = (
     ("errors", "_jitcache", "progress"),
     ("schema",),
-    ("scene", "scenes"),
+    ("scene", "scenes", "sizes"),
     ("physics", "dem.records"),
     ("materials", "numbers"),
     ("gas",),

@@ -4,6 +4,7 @@ the built-in scenes."""
 import copy
 import math
 import re
+import tomllib
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from scipy.spatial import cKDTree
 from fluidsweep import scene
 from fluidsweep.engine import initial_state
 from fluidsweep.scene import Scene, SceneError, builtin_scenes, parse_override
-from fluidsweep.schema import check_value
+from fluidsweep.schema import NUMBER, check_value, non_negative
 
 R = 5.0e-4  # default radius (PHYSICS.md 2)
 BOX = {"width": 0.010, "height": 0.020, "thickness": 0.001}
@@ -482,9 +483,21 @@ def test_a_conserved_liquid_without_content_is_warned_about():
                                             "liquid.surface_tension": 0.07}).warnings
 
 
-# The shapes of the opt-in keys to come: (table, key, schema entry, off value, a value that turns it on)
+def test_radius_distribution_is_neutral_when_absent():
+    """particles.radius_distribution came after the pins: absent, the hashes stay; given, they change,
+    and the resolved scene round-trips through TOML (an inline table) with its hash."""
+    assert "radius_distribution" not in pinned_scene("thesis-bed").to_toml()
+    thick = {"domain.thickness": 0.003}
+    on = pinned_scene("thesis-bed", {**thick, "particles.radius_distribution": {
+        "kind": "uniform", "min": 4e-4, "max": 6e-4}})
+    assert on.hash() != pinned_scene("thesis-bed", thick).hash()
+    assert Scene.from_dict(tomllib.loads(on.to_toml())).hash() == on.hash()
+
+
+# The shape of an opt-in key to come (every key foreseen here has come, each with its test above): (table,
+# key, schema entry, off value, a value that turns it on)
 OPT_IN = [
-    ("particles", "radius_distribution", (str, None, None, "radius distribution"), None, "lognormal"),
+    ("particles", "example_opt_in", (NUMBER, 0.0, non_negative, "an opt-in key to come"), 0.0, 0.5),
 ]
 
 
