@@ -21,7 +21,7 @@ NUMBER = (int, float)
 def type_name(t) -> str:
     if isinstance(t, tuple):
         return " or ".join(sorted({type_name(x) for x in t}))
-    return {int: "an integer", float: "a number", str: "a string", bool: "true/false"}.get(
+    return {int: "an integer", float: "a number", str: "a string", bool: "true/false", dict: "a table"}.get(
         t, t.__name__
     )
 
