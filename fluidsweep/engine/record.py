@@ -47,6 +47,7 @@ def describe(sim: Stepper) -> dict:
         **({"rupture_distance_m": sim.liquid.rupture_distance(m.radius)} if sim.liquid else {}),
         **({"wall_rupture_distance_m": sim.setup.stepping.wall_reach - sim.setup.stepping.skin}
            if sim.setup.wall_bridges else {}),
+        **({"radius_range_m": list(m.radius_range)} if m.radius_range else {}),
         **sim.decomposition(),
         **({"gas_dt": sim.gas.dt, "gas_substeps": sim.gas.substeps,
             "gas_substeps_rule": sim.gas.substeps_rule, "gas_cells": [sim.gas.grid.nx, sim.gas.grid.ny],
