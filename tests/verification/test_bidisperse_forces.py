@@ -3,7 +3,8 @@ bidisperse set of pairs against the laws written out here pair by pair (PHYSICS.
 R* = R_a R_b / (R_a + R_b), m* = m_a m_b / (m_a + m_b) in Hertz-Mindlin and Tsuji, and the harmonic
 bridge radius R = 2 R_a R_b / (R_a + R_b) in Mikami's fit, the rupture distance and the
 lubrication; Willett et al. 2000 for the harmonic mean of unequal spheres), to round-off; and the
-same laws on the forces of a `Simulation` primed from a scene of explicit radii.
+same laws on the forces of a `Simulation` primed from a scene of explicit radii; the drag and the
+void fraction of each sphere's own size; the lubrication time-step bound of the worst pair.
 
 Round-off: each force is a few dozen floating-point operations on values of one sign and no
 cancellation beyond the normal force's elastic minus damping part (both of the same order here),
@@ -14,8 +15,10 @@ order 1)."""
 import math
 
 import numpy as np
+import pytest
 
 from fluidsweep import Scene
+from fluidsweep.coupling.exchange import drag_state, void_fraction
 from fluidsweep.dem.forces import pair_forces, pair_forces_wet
 from fluidsweep.engine import Simulation
 from fluidsweep.materials import Liquid, Material
@@ -31,6 +34,7 @@ def scene(**particles) -> Scene:
     """A soft bidisperse scene without gravity; explicit radii and positions unless overridden."""
     p = {"radius": BIG, "radius_distribution": {"kind": "explicit", "radii": [SMALL, BIG]},
          "positions": [[0.003, 0.005, 0.002], [0.006, 0.005, 0.002]], **particles}
+    p = {k: v for k, v in p.items() if v is not None}
     return Scene.from_dict({
         "domain": {"width": 0.02, "height": 0.01, "thickness": 0.004, "gravity": 0.0},
         "particles": p, "numerics": {"stiffness_scale": 1e-3},
@@ -204,3 +208,51 @@ def test_a_scene_of_explicit_radii_primes_the_forces_of_its_own_radii():
     for i in range(4):
         close(s.f[order][i], expected[i])
     assert sim.bridges_formed == 3
+
+
+def test_each_particle_feels_the_drag_of_its_own_diameter_and_fills_its_own_volume():
+    """The coupling of unequal spheres (PHYSICS.md 6): in uniform fields (eps 0.5, then 0.9, gas at
+    rest, no pressure gradient) each sphere's K = V_p beta / (1 - eps) is Ergun's (eps < 0.8) or
+    Wen-Yu's (above) with its own d = 2R, written out here; and the void fraction's solid volume,
+    summed over the cells, is the spheres' own 4/3 pi R_i^3 (no cell at the floor), to round-off."""
+    rng = np.random.default_rng(4)
+    n = 40
+    radius = np.where(rng.random(n) < 0.5, SMALL, BIG)
+    x = np.column_stack([rng.uniform(0.001, 0.019, n), rng.uniform(0.001, 0.009, n), np.full(n, 0.002)])
+    v = rng.normal(scale=0.3, size=(n, 3))
+    nx, ny, dx, dy, depth, rho_g, mu_g = 5, 3, 0.004, 0.01 / 3, 0.004, 1.23, 1.8e-5
+    eps, hits = void_fraction(x, radius, nx, ny, dx, dy, depth, 0.01)
+    assert hits == 0
+    solid = ((1.0 - eps) * dx * dy * depth).sum()
+    assert solid == pytest.approx((4.0 / 3.0 * math.pi * radius**3).sum(), rel=1e-12)
+    for e in (0.5, 0.9):
+        fields = (np.full((ny, nx), e), np.zeros((ny, nx + 1)), np.zeros((ny, nx + 1)),
+                  np.zeros((ny + 1, nx)), np.zeros((ny + 1, nx)))
+        k = drag_state(x, v, radius, *fields, dx, dy, rho_g, mu_g, 0)[:, 0]
+        for i in range(n):
+            d, slip, vol = 2 * radius[i], np.linalg.norm(v[i]), 4.0 / 3.0 * math.pi * radius[i] ** 3
+            if e < 0.8:
+                over = 150 * (1 - e) / e * mu_g / d**2 + 1.75 * rho_g * slip / d
+            else:
+                re = d * rho_g * e * slip / mu_g
+                over = 0.75 * 24 / re * (1 + 0.15 * re**0.687) * e * rho_g * slip * e**-2.65 / d
+            assert k[i] == pytest.approx(vol * over, rel=1e-12)
+
+
+def test_the_lubrication_bound_of_unequal_spheres_is_their_worst_pair():
+    """dt_lub = 2 m* / (3 c_n(S_o)), c_n(S_o) = 3 pi mu R^2 / S_o at the harmonic bridge radius: over
+    the mass of the smaller sphere it is prop. to g(t) = t (1 + t) / (1 - t + t^2) with t = R_b / R_a
+    (m* ~ R_a^3 t^3 / (1 + t^3), R ~ 2 R_a t / (1 + t)), which peaks at t = (1 + sqrt 3) / 2 and
+    falls to 1 as t -> infinity: for radii 1:3 the small-big pair binds, g(3) / g(1) = 6/7 of the
+    equal small pair's bound; for 3:5 the equal small pair binds (g(5/3) > g(1))."""
+    def bound(lo, hi):
+        sc = scene(radius=lo, radius_distribution={"kind": "uniform", "min": lo, "max": hi}, positions=None,
+                   count=20)
+        return Liquid.from_scene(sc).lubrication_time_step(Material.from_scene(sc))
+
+    def equal(r):
+        sc = scene(radius=r, radius_distribution=None, positions=None, count=20)
+        return Liquid.from_scene(sc).lubrication_time_step(Material.from_scene(sc))
+
+    assert bound(1e-4, 3e-4) == pytest.approx(6 / 7 * equal(1e-4), rel=1e-12)
+    assert bound(SMALL, BIG) == pytest.approx(equal(SMALL), rel=1e-12)
