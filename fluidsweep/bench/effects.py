@@ -15,7 +15,14 @@ from the same packed bed, where most pairs touch. From there each variant runs `
   its particles' liquid, its own volume and constants kept in ten history columns); wet itself
   is the conserved liquid off;
 - wall-bridges: wet with liquid.wall_bridges (the settled bed's floor and side-wall contacts
-  bridged, the wall list out to their rupture distance); wet itself is them off.
+  bridged, the wall list out to their rupture distance); wet itself is them off;
+- 3D, 3D wet: the same spheres poured into a box 2.5 mm thick (two layers, the lattice perturbed
+  along z too) and settled there: the monodisperse reference of
+- polydisperse, polydisperse wet: radii uniform in 0.4 to 0.6 mm (particles.radius_distribution,
+  mean 0.5 mm) in that box: the cost of unequal spheres at the same count, which is that of the
+  packing they form (pairs and contacts per particle, in the table) plus the kernels' per-pair
+  constants that a bed of one size computes once (the rolling cap, the floored lubrication).
+The radius distribution has no code in the step: off (every other row), it costs nothing.
 Variants are timed in interleaved rounds (dry, off, wet, ...; off, wet, ..., dry; ...), each from
 a fresh `Simulation` whose JIT compilation happens before the clock starts; the table gives the
 median over the rounds and its ratio to dry, with the rounds' spread (of the wall time) as the
@@ -43,16 +50,33 @@ from fluidsweep.scene import Scene
 RADIUS = 5.0e-4
 DENSITY = 2600.0
 ROLLING = {"particles.rolling_friction": 0.1}
+WET = {"liquid.surface_tension": 0.07}
+THICK = {"domain.thickness": 2.5e-3}  # two layers of the largest spheres; at least d_min + d_max
+SIZES = {**THICK, "particles.radius_distribution": {"kind": "uniform", "min": 4e-4, "max": 6e-4}}
 # variant -> the keys it sets on the dry bench scene (None: the scene as it is)
 VARIANTS = {
     "dry": None,
     "off": {"liquid.surface_tension": 0.0},
-    "wet": {"liquid.surface_tension": 0.07},
+    "wet": WET,
     "rolling": ROLLING,
-    "wet+rolling": {"liquid.surface_tension": 0.07, **ROLLING},
-    "conserved": {"liquid.surface_tension": 0.07, "liquid.conserve": True, "liquid.content": 0.005},
-    "wall-bridges": {"liquid.surface_tension": 0.07, "liquid.wall_bridges": True},
+    "wet+rolling": {**WET, **ROLLING},
+    "conserved": {**WET, "liquid.conserve": True, "liquid.content": 0.005},
+    "wall-bridges": {**WET, "liquid.wall_bridges": True},
+    "3D": THICK,
+    "3D wet": {**THICK, **WET},
+    "polydisperse": SIZES,
+    "polydisperse wet": {**SIZES, **WET},
 }
+# the variant each row's "ratio to reference" is taken against (dry where not named)
+REFERENCE = {"3D wet": "3D", "polydisperse": "3D", "polydisperse wet": "3D wet"}
+# the settled bed each variant starts from: the keys that make its geometry (None: the planar bed)
+BEDS = {"planar": None, "3D": THICK, "polydisperse": SIZES}
+
+
+def bed_of(overrides: dict | None) -> str:
+    """The name in BEDS of the bed a variant starts from."""
+    keys = set(overrides or ())
+    return next((name for name, geo in reversed(BEDS.items()) if geo and set(geo) <= keys), "planar")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -71,16 +95,23 @@ def variant_scene(n: int, overrides: dict | None) -> Scene:
     return Scene.from_dict(base.to_dict(), overrides)
 
 
-def settled_bed(n: int, settle_time: float, work: Path) -> np.ndarray:
-    x0, _ = lattice(n, width_for(n), work)
-    sim = Simulation(variant_scene(n, None), DemState.new(x0, np.zeros_like(x0), RADIUS, DENSITY))
+def settled_bed(n: int, settle_time: float, work: Path, geometry: dict | None = None):
+    """(positions, radii) of the bed settled for `settle_time`: the planar one from the LIGGGHTS
+    lattice (geometry None), the others poured from the scene's own lattice."""
+    if geometry is None:
+        x0, _ = lattice(n, width_for(n), work)
+        sim = Simulation(variant_scene(n, None), DemState.new(x0, np.zeros_like(x0), RADIUS, DENSITY))
+    else:
+        sim = Simulation(variant_scene(n, geometry))
     sim.advance(round(settle_time / SOFT_DT))
-    return sim.state.x.copy()
+    order = np.argsort(sim.state.ids)
+    return sim.state.x[order].copy(), sim.state.radius[order].copy()
 
 
-def time_variant(n: int, overrides: dict | None, x: np.ndarray, steps: int) -> dict:
+def time_variant(n: int, overrides: dict | None, bed: tuple, steps: int) -> dict:
+    x, radius = bed
     sim = Simulation(variant_scene(n, overrides),
-                     DemState.new(x.copy(), np.zeros_like(x), RADIUS, DENSITY))
+                     DemState.new(x.copy(), np.zeros_like(x), radius, DENSITY))
     t0, c0 = time.perf_counter(), time.thread_time()
     sim.advance(steps)
     elapsed, cpu = time.perf_counter() - t0, time.thread_time() - c0
@@ -99,6 +130,7 @@ COLUMNS = {
     "variant": "variant", "effects": "effects", "step_time_us": "step time (us, median)",
     "spread_percent": "spread over rounds (%)", "ratio_to_dry": "ratio to dry",
     "cpu_time_us": "CPU time (us, median)", "cpu_ratio_to_dry": "CPU ratio to dry",
+    "reference": "reference", "cpu_ratio_to_reference": "CPU ratio to reference",
     "pairs_per_particle": "listed pairs/particle", "contacts_per_particle": "contacts/particle",
     "bridges_per_particle": "bridges/particle",
 }
@@ -110,13 +142,13 @@ def main(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="fluidsweep-bench-effects-") as tmp:
-        x = settled_bed(args.n, args.settle_time, Path(tmp))
+        beds = {name: settled_bed(args.n, args.settle_time, Path(tmp), geo) for name, geo in BEDS.items()}
     samples: dict[str, list[dict]] = {v: [] for v in VARIANTS}
     names = list(VARIANTS)
     for r in range(args.rounds):
         k = r % len(names)
         for variant in names[k:] + names[:k]:  # each round starts with the next variant
-            m = time_variant(args.n, VARIANTS[variant], x, args.steps)
+            m = time_variant(args.n, VARIANTS[variant], beds[bed_of(VARIANTS[variant])], args.steps)
             samples[variant].append(m)
             print(f"round {r + 1}/{args.rounds} {variant:11s}: {m['step_time_us']:8.1f} us/step "
                   f"({m['cpu_time_us']:.1f} us CPU)", flush=True)
@@ -128,9 +160,12 @@ def main(args) -> int:
                      "cpu_time_us": statistics.median(m["cpu_time_us"] for m in runs),
                      "spread_percent": 100.0 * (max(times) - min(times)) / med})
     dry = rows[0]
+    by_name = {row["variant"]: row for row in rows}
     for row in rows:
         row["ratio_to_dry"] = row["step_time_us"] / dry["step_time_us"]
         row["cpu_ratio_to_dry"] = row["cpu_time_us"] / dry["cpu_time_us"]
+        row["reference"] = REFERENCE.get(row["variant"], "dry")
+        row["cpu_ratio_to_reference"] = row["cpu_time_us"] / by_name[row["reference"]]["cpu_time_us"]
         row["n"], row["steps"], row["rounds"] = args.n, args.steps, args.rounds
     table = markdown(rows, COLUMNS)
     write_csv(out / "effects.csv", rows)
