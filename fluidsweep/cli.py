@@ -21,7 +21,7 @@ BENCHES = {
     ),
     "dem": ("dem", "particle-steps per second of dry Hertz-Mindlin beds, beside LIGGGHTS"),
     "effects": ("effects", "cost of a DEM step dry, with the bridge code off, wet, with rolling resistance, "
-                "with a conserved liquid, with wall bridges"),
+                "with a conserved liquid, with wall bridges, with unequal radii"),
     "coupled": ("coupled", "wall time per simulated second with the gas (SIMPLE, PISO) against DEM alone"),
     "scaling": ("scaling", "strong scaling of a fluidised bed on 1 and 2 MPI ranks; bytes per step"),
 }
