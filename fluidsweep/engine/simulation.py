@@ -124,13 +124,13 @@ class Setup:
         wet_width = forces.HIST_CONSERVED if self.conserve else forces.HIST_WET
         self.hist_width = wet_width if wet else forces.HIST_DRY
         skin = n["neighbor_skin"] * 2.0 * p["radius"]
-        # the largest bridge (harmonic mean) radius is the largest sphere's
+        # the largest bridge (harmonic mean) radius, and the largest wall bridge, are the largest sphere's
         r_max = float(state.radius.max()) if state.n else p["radius"]
         reach = skin + (self.liquid.rupture_distance(r_max) if wet else 0.0)
         n_ids = int(state.ids.max()) + 1 if state.n else 1
         self.wall_bridges = "wall_bridges" in self.effects
         q = scene["liquid"]
-        wall_reach = skin + (float(wall_rupture_distance(p["radius"], q["bridge_volume"], q["contact_angle"]))
+        wall_reach = skin + (float(wall_rupture_distance(r_max, q["bridge_volume"], q["contact_angle"]))
                              if self.wall_bridges else 0.0)
         self.stepping = Stepping(self.dt, skin, reach, SEARCHES.index(n["neighbor_search"]), n_ids,
                                  OVERLAP_LIMIT, wall_reach)

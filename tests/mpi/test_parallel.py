@@ -174,23 +174,26 @@ def test_a_conserved_liquid_on_k_ranks_repeats_the_serial_run(tmp_path, k, mpiru
 
 def test_a_polydisperse_wet_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun):
     """Spheres of radii uniform in 0.3..0.6 mm (particles.radius_distribution) in a box of 2 mm,
-    with out-of-plane velocities: ghosts and migrants carry their own radii, and the ghost range is
-    the largest sphere's (2 R_max + skin + h_c(R_max))."""
+    with out-of-plane velocities, a conserved liquid and wall bridges: ghosts and migrants carry
+    their own radii and liquid, the ghost range is the largest sphere's (2 R_max + skin +
+    h_c(R_max)), the wall list reaches the largest sphere's wall rupture distance."""
     pos, vel = gas_of_particles(n=100)
     rng = np.random.default_rng(2)
     for p, v in zip(pos, vel, strict=True):
         p[2] = 1e-3
         v[2] = rng.uniform(-0.1, 0.1)
-    data = colliding_scene(wet=True)
+    data = colliding_scene(wet=True, conserve=True, walls=True)
     data["domain"]["thickness"] = 2e-3
     data["particles"] = {"positions": pos, "velocities": vel, "radius": 4.5e-4,
                          "radius_distribution": {"kind": "uniform", "min": 3e-4, "max": 6e-4}}
     data["run"] = {"duration": 0.003, "output_interval": 0.0015}
     scene = write_scene(tmp_path, "poly", data)
     serial = run(scene, tmp_path / "serial", quiet=True)
-    assert serial.summary["bridges_formed"] > 10
+    assert serial.summary["bridges_formed"] > 10 and serial.summary["wall_bridges_formed"] > 0
     mpirun(3, "run", scene, "--out", tmp_path / "mpi", "--quiet")
     assert_same_run(tmp_path / "serial", tmp_path / "mpi")
+    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total", "wall_bridges_formed"):
+        assert summary(tmp_path / "mpi")[key] == serial.summary[key], key
     radii = state(tmp_path / "mpi")["radius"]
     assert radii.min() < 3.5e-4 and radii.max() > 5.5e-4
 
