@@ -138,8 +138,8 @@ def test_bidisperse_contacts_and_bridges_match_the_laws_pair_by_pair():
     f, tq = np.zeros_like(x), np.zeros_like(x)
     hist = np.zeros((len(pairs), 4))
     hist[:, 3] = 1.0  # every pair bridged before this step
-    _, _, contacts, formed, ruptured = pair_forces_wet(x, v, w, radius, masses, pairs, hist, f, tq,
-                                                       m.contact_params(), q.bridge_params(), DT, len(x))
+    _, _, contacts, formed, ruptured = pair_forces_wet(
+        x, v, w, radius, masses, pairs, hist, f, tq, m.contact_params(), q.bridge_params(), None, DT, len(x))
     expected_ruptures = 0
     for p, (a, b) in enumerate(pairs):
         args = (radius[a], radius[b], x[a], x[b], v[a], v[b], w[a], w[b])
