@@ -741,6 +741,70 @@ def test_simultaneous_bridges_draw_on_the_liquid_at_the_start_of_the_step():
     assert results[0][1] == results[1][1]
 
 
+def pinched_sphere(r=1e-4, big=20.0):
+    """A sphere of radius r at the origin pinched between two of radius big r on the z axis and
+    ringed by six of its own size in the z = 0 plane: each touches it, the ring's neighbours touch,
+    nothing overlaps (a ring sphere is 0.095 r from the big ones). Its cap cones overlap: the two
+    big ones' claim 2 (1 - sqrt(41) / 21) / 2 = 0.695 of its film, the ring's 6 (1 - sqrt(3) / 2) / 2
+    = 0.402 (film_share), 1.097 in all. Returns (x, radius, every pair of the nine)."""
+    angle = np.arange(6) * math.pi / 3
+    x = np.zeros((9, 3))
+    x[1:3, 2] = (-(1 + big) * r, (1 + big) * r)
+    x[3:, 0], x[3:, 1] = 2 * r * np.cos(angle), 2 * r * np.sin(angle)
+    radius = np.array([r, big * r, big * r] + [r] * 6)
+    pairs = np.array([(a, b) for a in range(9) for b in range(a + 1, 9)], dtype=np.int32)
+    return x, radius, pairs
+
+
+PINCHED_CLAIM = 4.0 - math.sqrt(41.0) / 21.0 - 1.5 * math.sqrt(3.0)  # the shares' sum, 1.0970
+
+
+def form_pinched(path, liquid):
+    """Bridge the pinched sphere's pairs within S_o of contact in one step, by `path`: "gas" (the
+    liquid added at rest, forces.form_bridges) or "contact" (the wet kernel, then the settle).
+    Returns (the film after the step, the pair history)."""
+    from fluidsweep.dem.forces import form_bridges, pair_forces_wet, settle_film
+    from fluidsweep.dem.records import Film
+    from fluidsweep.materials import Liquid
+    from fluidsweep.scene import Scene
+
+    x, radius, pairs = pinched_sphere()
+    hist = np.zeros((len(pairs), 10))
+    film = Film(liquid.copy(), np.zeros(9), 0.0, 0.1)
+    if path == "gas":
+        form_bridges(x, radius, pairs, hist, S_O, 9, film)
+        return film, hist
+    scene = Scene.from_dict({"domain": {"width": 0.1, "height": 0.1, "thickness": 0.1},
+                             "particles": {"count": 0}, "run": {"duration": 0.0},
+                             "liquid": {"surface_tension": 0.07, "conserve": True}})
+    contact = Material.from_scene(scene).contact_params()
+    bridge = Liquid.from_scene(scene).bridge_params()
+    zeros = np.zeros((9, 3))
+    x = x * (1 - 1e-9)  # every touching pair at h < 0
+    pair_forces_wet(x, zeros, zeros, radius, np.ones(9), pairs, hist, zeros.copy(), zeros.copy(), contact,
+                    bridge, film, 1e-9, 9)
+    settle_film(film, 9)
+    return film, hist
+
+
+@pytest.mark.parametrize("path", ["gas", "contact"])
+def test_a_pinched_small_sphere_is_overdrawn(path):
+    """Issue 17, the weak point of the film-cap rule with unequal spheres: the pinched sphere's
+    eight bridges, formed in one step, claim PINCHED_CLAIM = 1.097 of its liquid L, so it is left
+    with L (1 - 1.097) < 0. The bridges stay below the cap (bridge_volume 0.1 R^3 here), so each
+    draws its full share."""
+    from fluidsweep.physics.bridges import film_share
+
+    x, radius, _ = pinched_sphere()
+    assert 2 * film_share(radius[0], radius[1]) + 6 * film_share(radius[0], radius[3]) == pytest.approx(
+        PINCHED_CLAIM, rel=1e-15)
+    liquid = 1e-3 * 4.0 / 3.0 * math.pi * radius**3
+    film, hist = form_pinched(path, liquid)
+    assert np.count_nonzero(hist[:, 3]) == 2 + 6 + 6  # the centre's eight, the ring's six
+    assert film.liquid[0] == pytest.approx(liquid[0] * (1.0 - PINCHED_CLAIM), rel=1e-12)
+    assert film.liquid[0] < 0
+
+
 # ----- wall bridges (liquid.wall_bridges): the sphere-plane laws -----------------------------------
 
 
