@@ -445,10 +445,24 @@ def _rupture_bridge(film, hist, p, a, b):
 def settle_film(film, n_own):
     """The step's draws and returns (film.change) into the owned particles' liquid, then cleared:
     after every pair and wall of the step, so that each bridge drew on the liquid of the step's
-    start, whatever the order of the pairs or the number of ranks."""
-    liquid, change = film.liquid, film.change
+    start, whatever the order of the pairs or the number of ranks.
+
+    A particle whose bridges of the step claimed more than it held is left with 0, and what that
+    creates, -(liquid + change), is added to its film.deficit. The film-cap shares of the bridges
+    that form at once on one sphere sum to at most 1 only where their cones are disjoint, as for
+    equal spheres; a small sphere pinched by much larger ones (their cones overlap), or one with
+    large overlaps, can be claimed above all of it (README "Conserved liquid"). The bridges keep
+    their volumes: shrinking them instead would make a pair's volume depend on the particle's
+    other pairs, which a rank holding it as a ghost does not see. So the step stays independent
+    of the pair order and of the ranks (the owner sees all of a particle's pairs), and where no
+    particle is overdrawn it is the step without the floor, bit for bit, the liquid conserved."""
+    liquid, change, deficit = film.liquid, film.change, film.deficit
     for i in range(n_own):
-        liquid[i] += change[i]
+        left = liquid[i] + change[i]
+        if left < 0.0:
+            deficit[i] -= left
+            left = 0.0
+        liquid[i] = left
     change[:] = 0.0
 
 

@@ -46,11 +46,14 @@ class Film(NamedTuple):
     particle's free liquid volume (m^3; on a slab the owned particles', then the ghosts', which
     the step's refresh keeps current) and the step's draws and returns, summed per particle in
     pair order and added to the owned particles' liquid after the pair and wall loops, so that
-    every bridge forming in a step draws on the liquid the particles had at its start. Its
-    constants: the contact angle and the largest bridge volume over R^3 (liquid.bridge_volume)."""
+    every bridge forming in a step draws on the liquid the particles had at its start; the liquid
+    that settle created to keep an overdrawn particle's at 0, per owned particle
+    (`forces.settle_film`). Its constants: the contact angle and the largest bridge volume over
+    R^3 (liquid.bridge_volume)."""
 
     liquid: np.ndarray  # (n,)
     change: np.ndarray  # (n,) zero between steps
+    deficit: np.ndarray  # (n_own,) m^3, summed over the run (DemState.liquid_deficit)
     contact_angle: float
     max_volume: float
 

@@ -31,6 +31,9 @@ class DemState:
     gas_drag: np.ndarray | None = None
     # (n,) each particle's free liquid, m^3, with liquid.conserve (records.Film); zeros otherwise
     liquid: np.ndarray | None = None
+    # (n,) the liquid created to keep each particle's at 0 when its bridges of one step claimed
+    # more than it held, m^3, summed over the run (forces.settle_film); zeros otherwise
+    liquid_deficit: np.ndarray | None = None
     # (n, 6, 7) each particle's bridge with each wall, with liquid.wall_bridges (records.WallBridges);
     # (n, 6, 0) otherwise
     wall_bridge: np.ndarray | None = None
@@ -42,6 +45,8 @@ class DemState:
             self.gas_drag = np.zeros((len(self.ids), 5))
         if self.liquid is None:
             self.liquid = np.zeros(len(self.ids))
+        if self.liquid_deficit is None:
+            self.liquid_deficit = np.zeros(len(self.ids))
         if self.wall_bridge is None:
             self.wall_bridge = np.zeros((len(self.ids), 6, 0))
 

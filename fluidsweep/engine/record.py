@@ -17,7 +17,13 @@ from fluidsweep.analysis.mixing import (
     random_intensity,
     segregation_intensity,
 )
-from fluidsweep.engine.simulation import Stepper, kinetic_energy, liquid_volume_total, wall_bridge_count
+from fluidsweep.engine.simulation import (
+    Stepper,
+    kinetic_energy,
+    liquid_deficit,
+    liquid_volume_total,
+    wall_bridge_count,
+)
 
 
 def versions() -> dict:
@@ -75,6 +81,7 @@ def row(sim: Stepper, phase: str, max_overlap: float, coloured: bool) -> dict:
         out["n_wall_bridges"] = wall_bridge_count(s)
     if sim.setup.conserve:
         out["liquid_volume_total"] = liquid_volume_total(s)
+        out["liquid_deficit_m3"] = liquid_deficit(s)
     if sim.gas is not None:
         out["pressure_drop_pa"] = sim.gas.pressure_drop()
         out["gas_iterations"] = sim.gas.state.last_iterations if sim.gas.active else 0

@@ -28,7 +28,9 @@ from fluidsweep.engine.simulation import (
     Simulation,
     Stepper,
     bridge_counts,
+    deficit_warning,
     initial_state,
+    liquid_deficit,
     liquid_volume_total,
     wall_bridge_count,
     warm_up,
@@ -159,6 +161,8 @@ def run(
         summary["wall_time_s"] = carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0
         if sim is not None:
             summary.update(describe(sim))
+            if carried.get("warnings"):  # the run's own, after the gas's
+                summary["warnings"] = summary.get("warnings", []) + carried["warnings"]
             seen = [sim.max_overlap, carried.get("max_overlap_ratio", 0.0)]
             summary.setdefault("max_overlap_ratio", max(seen + [r["max_overlap_ratio"] for r in rows]))
         if rows:
@@ -200,6 +204,7 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
     ruptured0 = carried.get("bridges_ruptured", 0)
     walls0 = carried.get("wall_bridges_formed", 0), carried.get("wall_bridges_ruptured", 0)
     worst_run = carried.get("max_overlap_ratio", 0.0)
+    warned = carried.setdefault("warnings", [])  # the run's warnings, each once
 
     def output(phase):
         nonlocal worst_run
@@ -210,6 +215,10 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
             return
         rows.append(row(sim, phase, sim.max_overlap, s.step >= settle_steps))
         sim.max_overlap = 0.0
+        if rows[-1].get("liquid_deficit_m3", 0.0) > 0.0 and not warned:
+            warned.append(deficit_warning(s))
+            if not quiet:
+                print(f"warning: {warned[-1]}", file=sys.stderr)
         if snaps is not None and frame(s.step):
             snaps.append(s.time, s.ids, s.color, s.x, s.v, s.w, bridge_counts(s, sim.liquid is not None),
                          sim.gas.state if sim.gas is not None else None, s.liquid)
@@ -226,6 +235,7 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
                 "wall_bridges_ruptured": walls0[1] + c.wall_bridges_ruptured}
                if sim.setup.wall_bridges else {}),
             "resumed_from_s": carried.get("resumed_from_s", []),
+            "warnings": warned,
             **gas_counters(sim, carried),
             "wall_time_s": carried.get("wall_time_s", 0.0) + time.perf_counter() - wall0,
         }
@@ -284,6 +294,7 @@ def _run_loop(sim: Stepper, rd: _RunDir, rows: list, carried: dict, quiet, strea
         result["n_wall_bridges_final"] = wall_bridge_count(s)
     if sim.setup.conserve:
         result["liquid_volume_total"] = liquid_volume_total(s)
+        result["liquid_deficit_m3"] = liquid_deficit(s)
     if s.n:
         result["packing_fraction"] = packing_fraction(s.x, s.radius, sim.hi)
         result["bed_void_fraction"] = 1.0 - result["packing_fraction"]

@@ -140,13 +140,14 @@ class Setup:
         late = wet and scene["liquid"]["added_at"] == "gas"
         self.wet_start_step = self.settle_steps if late else -1
 
-    def film(self, bridge: BridgeParams | None, liquid: np.ndarray, change: np.ndarray) -> Film | None:
+    def film(self, bridge: BridgeParams | None, liquid: np.ndarray, change: np.ndarray,
+             deficit: np.ndarray) -> Film | None:
         """The conserved liquid's record over these arrays while the bridges are on (`bridge`),
         else OFF: a scene without liquid.conserve never has one."""
         if not self.conserve or bridge is BridgeParams.OFF:
             return Film.OFF
         q = self.scene["liquid"]
-        return Film(liquid, change, float(q["contact_angle"]), float(q["bridge_volume"]))
+        return Film(liquid, change, deficit, float(q["contact_angle"]), float(q["bridge_volume"]))
 
     def walls(self, bridge: BridgeParams | None, state: np.ndarray, counts: np.ndarray) -> WallBridges | None:
         """The wall bridges' record over an (n, 6, 7) state (a view of it) and a counter pair while
@@ -312,6 +313,25 @@ def liquid_volume_total(state: DemState) -> float:
     return math.fsum(state.liquid) + math.fsum(state.hist[:, 4]) + math.fsum(walls)
 
 
+def liquid_deficit(state: DemState) -> float:
+    """The liquid created to keep overdrawn particles' at 0 (m^3, `math.fsum` of each particle's:
+    the serial value on any number of ranks), of a state with a conserved liquid: the liquid in the
+    particles plus the bridges is the initial plus this (`forces.settle_film`)."""
+    return math.fsum(state.liquid_deficit)
+
+
+def deficit_warning(state: DemState) -> str:
+    """The run's warning once its liquid deficit is above 0: how much, on how many particles, and
+    what to change."""
+    created = liquid_deficit(state)
+    share = created / (liquid_volume_total(state) - created)
+    return (f"liquid.conserve: by t = {state.time:.4g} s the bridges formed at once on "
+            f"{np.count_nonzero(state.liquid_deficit)} particle(s) claimed more than all their liquid "
+            f"(the film caps of their neighbours overlap), and {created:.3g} m^3 ({share:.2g} of the "
+            "liquid) was created to keep theirs at 0 (liquid_deficit_m3); use a smaller radius ratio "
+            "(particles.radius_distribution) or less overlap (a larger numerics.stiffness_scale)")
+
+
 def wall_bridge_count(state: DemState) -> int:
     """The bridges between the particles and the walls now (liquid.wall_bridges)."""
     return int(np.count_nonzero(state.wall_bridge[:, :, 0])) if state.wall_bridge.shape[2] else 0
@@ -399,7 +419,8 @@ class Simulation:
                          s.wall_hist.reshape(-1, 3), s.x_build)
 
     def _film(self, bridge) -> Film | None:
-        return self.setup.film(bridge, self.state.liquid, self._change)
+        s = self.state
+        return self.setup.film(bridge, s.liquid, self._change, s.liquid_deficit)
 
     def _walls(self, bridge) -> WallBridges | None:
         s = self.state

@@ -22,7 +22,7 @@ from fluidsweep.parallel.slabs import Slabs, bins, place_faces, slab_work, work_
 
 # Per-particle arrays that travel with a particle when it migrates; ghosts carry GHOST_FIELDS.
 OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq",
-                "gas_drag", "liquid", "wall_bridge")
+                "gas_drag", "liquid", "liquid_deficit", "wall_bridge")
 GHOST_FIELDS = ("ids", "x", "v", "w", "radius", "mass")
 FILM_FIELDS = GHOST_FIELDS + ("liquid",)  # the ghosts' fields with a conserved liquid
 

@@ -79,7 +79,7 @@ class ParallelSimulation:
     def _film(self, bridge):
         """The conserved liquid's record over the slab's arrays (new at each build), or OFF."""
         sl = self.slab
-        return self.setup.film(bridge, sl.all.get("liquid"), sl.change)
+        return self.setup.film(bridge, sl.all.get("liquid"), sl.change, sl.loc["liquid_deficit"])
 
     def _walls(self, bridge):
         """The wall bridges' record over the owned particles' state (new at each build), or OFF."""

@@ -20,7 +20,8 @@ import pytest
 from fluidsweep import Scene, run
 from fluidsweep.parallel.slabs import DecompositionError, Slabs, bins, place_faces, work_histogram
 
-PHYSICS = ("ids", "x", "v", "w", "f", "tq", "color", "wall_hist", "pairs", "hist", "liquid", "wall_bridge")
+PHYSICS = ("ids", "x", "v", "w", "f", "tq", "color", "wall_hist", "pairs", "hist", "liquid", "liquid_deficit",
+           "wall_bridge")
 R = 5e-4
 T = 2 * R
 
@@ -192,10 +193,32 @@ def test_a_polydisperse_wet_run_on_three_ranks_repeats_the_serial_run(tmp_path, 
     assert serial.summary["bridges_formed"] > 10 and serial.summary["wall_bridges_formed"] > 0
     mpirun(3, "run", scene, "--out", tmp_path / "mpi", "--quiet")
     assert_same_run(tmp_path / "serial", tmp_path / "mpi")
-    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total", "wall_bridges_formed"):
+    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total", "liquid_deficit_m3",
+                "wall_bridges_formed"):
         assert summary(tmp_path / "mpi")[key] == serial.summary[key], key
+    assert serial.summary["liquid_deficit_m3"] == 0.0  # a radius ratio of 2 overdraws none here
     radii = state(tmp_path / "mpi")["radius"]
     assert radii.min() < 3.5e-4 and radii.max() > 5.5e-4
+
+
+@pytest.mark.slow  # 13-16 s on the busy 2-core VM, nearly all of it the two ranks' start-up
+def test_an_overdrawn_sphere_on_a_face_on_two_ranks_repeats_the_serial_run(pinched, tmp_path, mpirun):
+    """The pinched sphere (conftest `Pinched`; its liquid floored at 0 in the first step, the
+    excess its deficit) 0.03 mm left of the face of two even slabs, one of its big neighbours on
+    the other rank, which holds it as a ghost and sees one of its eight bridges: its owner alone
+    settles it, so the liquid, the deficit of every particle, the time series and the summary's
+    liquid_deficit_m3 and warning are the serial run's, bit for bit."""
+    scene = write_scene(tmp_path, "pinched", pinched.scene_data())
+    serial = run(scene, tmp_path / "serial", quiet=True)
+    assert serial.summary["liquid_deficit_m3"] > 0
+    mpirun(2, "run", scene, "--out", tmp_path / "mpi", "--quiet")
+    assert_same_run(tmp_path / "serial", tmp_path / "mpi")
+    s = summary(tmp_path / "mpi")
+    assert s["slab_bounds_m"] == [0.0, 0.01, 0.02]
+    x = state(tmp_path / "mpi")["x"]
+    assert x[0, 0] < 0.01 < x[2, 0]  # the pinched sphere and its big neighbour on +x, initially too
+    for key in ("liquid_deficit_m3", "liquid_volume_total", "bridges_formed", "warnings"):
+        assert s[key] == serial.summary[key], key
 
 
 def test_a_bridged_sticking_pair_keeps_its_history_across_the_face(tmp_path, mpirun):

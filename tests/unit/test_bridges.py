@@ -662,7 +662,7 @@ def test_conserved_liquid_kernel_matches_the_laws_and_keeps_the_liquid():
     bridge = Liquid.from_scene(scene).bridge_params()
     n_pairs, dt = 2000, 1e-6
     x, v, w, radius, mass, liquid, hist = conserved_pairs(n_pairs, 5)
-    film = Film(liquid.copy(), np.zeros(2 * n_pairs), 0.1, 0.1)
+    film = Film(liquid.copy(), np.zeros(2 * n_pairs), np.zeros(2 * n_pairs), 0.1, 0.1)
     pairs = np.arange(2 * n_pairs, dtype=np.int32).reshape(n_pairs, 2)
     f, tq = np.zeros_like(x), np.zeros_like(x)
     start = hist.copy()
@@ -700,7 +700,7 @@ def test_conserved_liquid_kernel_matches_the_laws_and_keeps_the_liquid():
     assert min(counts.values()) > 20, counts  # every branch is exercised
     after = math.fsum(film.liquid) + math.fsum(hist[:, 4])
     assert after == pytest.approx(total, rel=1e-15, abs=0)
-    assert (film.liquid >= 0).all() and not film.change.any()
+    assert (film.liquid >= 0).all() and not film.change.any() and not film.deficit.any()
 
 
 def test_simultaneous_bridges_draw_on_the_liquid_at_the_start_of_the_step():
@@ -727,12 +727,12 @@ def test_simultaneous_bridges_draw_on_the_liquid_at_the_start_of_the_step():
     for order in (np.arange(6), np.array([3, 0, 5, 1, 4, 2])):
         pairs = np.stack([np.zeros(6), 1 + order], axis=1).astype(np.int32)
         hist = np.zeros((6, 10))
-        film = Film(liquid.copy(), np.zeros(7), 0.0, 1e-3)
+        film = Film(liquid.copy(), np.zeros(7), np.zeros(7), 0.0, 1e-3)
         zeros = np.zeros((7, 3))
         _, _, _, formed, _ = pair_forces_wet(x, zeros, zeros, np.full(7, R), np.ones(7), pairs, hist,
                                              zeros.copy(), zeros.copy(), contact, bridge, film, 1e-9, 7)
         settle_film(film, 7)
-        assert formed == 6
+        assert formed == 6 and not film.deficit.any()
         results.append((film.liquid.copy(), dict(zip(order.tolist(), hist[:, 4].tolist(), strict=True))))
     share = film_share(R, R)
     for kept, volumes in results:
@@ -741,39 +741,24 @@ def test_simultaneous_bridges_draw_on_the_liquid_at_the_start_of_the_step():
     assert results[0][1] == results[1][1]
 
 
-def pinched_sphere(r=1e-4, big=20.0):
-    """A sphere of radius r at the origin pinched between two of radius big r on the z axis and
-    ringed by six of its own size in the z = 0 plane: each touches it, the ring's neighbours touch,
-    nothing overlaps (a ring sphere is 0.095 r from the big ones). Its cap cones overlap: the two
-    big ones' claim 2 (1 - sqrt(41) / 21) / 2 = 0.695 of its film, the ring's 6 (1 - sqrt(3) / 2) / 2
-    = 0.402 (film_share), 1.097 in all. Returns (x, radius, every pair of the nine)."""
-    angle = np.arange(6) * math.pi / 3
-    x = np.zeros((9, 3))
-    x[1:3, 2] = (-(1 + big) * r, (1 + big) * r)
-    x[3:, 0], x[3:, 1] = 2 * r * np.cos(angle), 2 * r * np.sin(angle)
-    radius = np.array([r, big * r, big * r] + [r] * 6)
-    pairs = np.array([(a, b) for a in range(9) for b in range(a + 1, 9)], dtype=np.int32)
-    return x, radius, pairs
-
-
-PINCHED_CLAIM = 4.0 - math.sqrt(41.0) / 21.0 - 1.5 * math.sqrt(3.0)  # the shares' sum, 1.0970
-
-
-def form_pinched(path, liquid):
-    """Bridge the pinched sphere's pairs within S_o of contact in one step, by `path`: "gas" (the
-    liquid added at rest, forces.form_bridges) or "contact" (the wet kernel, then the settle).
-    Returns (the film after the step, the pair history)."""
+def form_pinched(pinched, path, liquid, order=slice(None)):
+    """Bridge the pinched sphere's pairs (conftest `Pinched`, r = 0.1 mm; every pair of the nine,
+    in this order) within S_o of contact in one step, by `path`: "gas" (the liquid added at rest,
+    forces.form_bridges) or "contact" (the wet kernel, then the settle). Returns (the film after
+    the step, the pair history, the radii, the pairs)."""
     from fluidsweep.dem.forces import form_bridges, pair_forces_wet, settle_film
     from fluidsweep.dem.records import Film
     from fluidsweep.materials import Liquid
     from fluidsweep.scene import Scene
 
-    x, radius, pairs = pinched_sphere()
+    x, radius = pinched(1e-4)
+    pairs = np.array([(a, b) for a in range(9) for b in range(a + 1, 9)], dtype=np.int32)
+    pairs = np.ascontiguousarray(pairs[order])
     hist = np.zeros((len(pairs), 10))
-    film = Film(liquid.copy(), np.zeros(9), 0.0, 0.1)
+    film = Film(liquid.copy(), np.zeros(9), np.zeros(9), 0.0, 0.1)
     if path == "gas":
         form_bridges(x, radius, pairs, hist, S_O, 9, film)
-        return film, hist
+        return film, hist, radius, pairs
     scene = Scene.from_dict({"domain": {"width": 0.1, "height": 0.1, "thickness": 0.1},
                              "particles": {"count": 0}, "run": {"duration": 0.0},
                              "liquid": {"surface_tension": 0.07, "conserve": True}})
@@ -784,25 +769,35 @@ def form_pinched(path, liquid):
     pair_forces_wet(x, zeros, zeros, radius, np.ones(9), pairs, hist, zeros.copy(), zeros.copy(), contact,
                     bridge, film, 1e-9, 9)
     settle_film(film, 9)
-    return film, hist
+    return film, hist, radius, pairs
 
 
 @pytest.mark.parametrize("path", ["gas", "contact"])
-def test_a_pinched_small_sphere_is_overdrawn(path):
+def test_a_pinched_small_sphere_is_floored_at_zero_and_its_excess_counted(pinched, path):
     """Issue 17, the weak point of the film-cap rule with unequal spheres: the pinched sphere's
-    eight bridges, formed in one step, claim PINCHED_CLAIM = 1.097 of its liquid L, so it is left
-    with L (1 - 1.097) < 0. The bridges stay below the cap (bridge_volume 0.1 R^3 here), so each
-    draws its full share."""
+    eight bridges, formed in one step, claim pinched.claim = 1.097 of its liquid L (each below the
+    cap, bridge_volume 0.1 R^3 here, so each draws its full share). Its liquid is floored at 0
+    and the excess L (claim - 1) = 0.097 L is its deficit, to 1e-12 (the draws' sum rounds
+    at 1e-16 of L, over 0.097 L); the others keep theirs and have none, and the liquid in the
+    particles plus the bridges is the initial plus the deficit (1e-15 of it: one sum a particle).
+    The pair order changes neither the bridges' volumes (bit for bit) nor the deficit (1e-15)."""
     from fluidsweep.physics.bridges import film_share
 
-    x, radius, _ = pinched_sphere()
+    _, radius = pinched(1e-4)
     assert 2 * film_share(radius[0], radius[1]) + 6 * film_share(radius[0], radius[3]) == pytest.approx(
-        PINCHED_CLAIM, rel=1e-15)
+        pinched.claim, rel=1e-15)
     liquid = 1e-3 * 4.0 / 3.0 * math.pi * radius**3
-    film, hist = form_pinched(path, liquid)
+    film, hist, _, pairs = form_pinched(pinched, path, liquid)
     assert np.count_nonzero(hist[:, 3]) == 2 + 6 + 6  # the centre's eight, the ring's six
-    assert film.liquid[0] == pytest.approx(liquid[0] * (1.0 - PINCHED_CLAIM), rel=1e-12)
-    assert film.liquid[0] < 0
+    assert film.liquid[0] == 0.0 and (film.liquid[1:] > 0).all()
+    assert film.deficit[0] == pytest.approx(liquid[0] * (pinched.claim - 1.0), rel=1e-12)
+    assert not film.deficit[1:].any()
+    total = math.fsum(film.liquid) + math.fsum(hist[:, 4])
+    assert total == pytest.approx(math.fsum(liquid) + film.deficit[0], rel=1e-15)
+    order = np.random.default_rng(3).permutation(len(pairs))
+    shuffled, hist_shuffled, _, _ = form_pinched(pinched, path, liquid, order)
+    np.testing.assert_array_equal(hist_shuffled, hist[order])
+    assert shuffled.deficit[0] == pytest.approx(film.deficit[0], rel=1e-15)
 
 
 # ----- wall bridges (liquid.wall_bridges): the sphere-plane laws -----------------------------------

@@ -5,7 +5,10 @@ carrying 0.5 % of its volume in liquid, form and rupture some 1700 bridges each 
 (with liquid.wall_bridges also 150 with the walls). The liquid in the particles plus the bridges
 stays what it was; per particle it moves with the bridges; the run resumes bit for bit; a liquid
 that no particle carries forms no bridge and gives the dry run's bits. (K ranks against one:
-tests/mpi/test_parallel.py.)
+tests/mpi/test_parallel.py.) Where the bridges formed at once on one sphere claim more than all of
+its liquid (a small sphere pinched between large ones, conftest `Pinched`) its liquid is floored at
+0 and the excess counted as the run's deficit; the equal spheres of the pour and a polydisperse bed
+of radii 0.4 to 0.6 mm wetted at once have none.
 """
 
 import math
@@ -72,6 +75,8 @@ def test_the_liquid_is_conserved_over_thousands_of_bridges(pour):
     assert len(totals) >= 11
     np.testing.assert_allclose(totals, initial, rtol=1e-12, atol=0)
     assert s["liquid_volume_total"] == pytest.approx(initial, rel=1e-12, abs=0)
+    assert s["liquid_deficit_m3"] == 0.0 and (result.timeseries["liquid_deficit_m3"] == 0.0).all()
+    assert "warnings" not in s
     state, _ = read_checkpoint(result.path / "checkpoint.h5")
     bridged = state.hist[:, 3] != 0.0
     assert s["n_bridges_final"] == bridged.sum() > 20
@@ -107,8 +112,8 @@ def test_a_resumed_run_repeats_the_uninterrupted_one_bit_for_bit(pour, tmp_path)
         if name != "x_build":  # the resume's extra list build; it never enters a force
             np.testing.assert_array_equal(array, b.arrays()[name], err_msg=name)
     pd.testing.assert_frame_equal(resumed.timeseries, full.timeseries, check_exact=True)
-    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total", "wall_bridges_formed",
-                "wall_bridges_ruptured"):
+    for key in ("bridges_formed", "bridges_ruptured", "liquid_volume_total", "liquid_deficit_m3",
+                "wall_bridges_formed", "wall_bridges_ruptured"):
         assert resumed.summary.get(key) == full.summary.get(key), key
 
 
@@ -143,6 +148,7 @@ def test_liquid_added_at_the_gas_start_is_drawn_then(tmp_path):
     assert ts["n_bridges"].iloc[-1] > 20 and s["n_wall_bridges_final"] > 3
     initial = scene["particles"]["count"] * CONTENT * 4.0 / 3.0 * math.pi * R**3
     np.testing.assert_allclose(ts["liquid_volume_total"], initial, rtol=1e-12, atol=0)
+    assert (ts["liquid_deficit_m3"] == 0.0).all()
     state, _ = read_checkpoint(result.path / "checkpoint.h5")
     assert state.liquid.min() < 0.9 * initial / scene["particles"]["count"]  # drawn from
 
@@ -157,3 +163,67 @@ def test_a_new_state_from_elsewhere_gets_the_scenes_liquid_and_wall_columns():
     np.testing.assert_allclose(sim.state.liquid, CONTENT * 4.0 / 3.0 * math.pi * R**3, rtol=1e-15)
     dry = Simulation(pour_scene(liquid=False, duration=0.001), sim.state)  # and back
     assert dry.state.wall_bridge.shape == (len(x), 6, 0)
+
+
+def test_an_overdrawn_sphere_is_floored_at_zero_and_the_run_reports_the_deficit(pinched, tmp_path):
+    """The pinched sphere (r = 0.05 mm) bridged to its eight neighbours in the first step: they
+    claim pinched.claim = 1.097 of its liquid L = c (4/3) pi r^3, so it keeps 0 and the run's
+    liquid_deficit_m3 is L (claim - 1) (1e-12: the draws' round-off, 1e-16 of L, over 0.097 L)
+    from the first row on, in the summary and every row; a warning says so once, naming the one
+    particle and the fix; the liquid in the particles plus the bridges is the initial plus the
+    deficit (1e-12, as for the pour) and no particle's is negative."""
+    content = 0.005
+    scene = Scene.from_dict({"name": "pinched", **pinched.scene_data(content=content)})
+    result = run(scene, tmp_path / "run", quiet=True)
+    s, ts = result.summary, result.timeseries
+    r = 5e-5
+    liquid = content * 4.0 / 3.0 * math.pi * r**3
+    deficit = liquid * (pinched.claim - 1.0)
+    assert s["status"] == "ok" and s["bridges_formed"] == 14 and len(ts) >= 3
+    assert s["liquid_deficit_m3"] == pytest.approx(deficit, rel=1e-12)
+    assert (ts["liquid_deficit_m3"] == s["liquid_deficit_m3"]).all()
+    initial = liquid * (7 + 2 * pinched.big**3)  # the seven small spheres and the two big
+    np.testing.assert_allclose(ts["liquid_volume_total"], initial + deficit, rtol=1e-12, atol=0)
+    assert len(s["warnings"]) == 1
+    assert "1 particle(s)" in s["warnings"][0] and "smaller radius ratio" in s["warnings"][0]
+    state, _ = read_checkpoint(result.path / "checkpoint.h5")
+    assert state.liquid[0] == 0.0 and (state.liquid >= 0).all()
+    assert state.liquid_deficit[0] == s["liquid_deficit_m3"] and not state.liquid_deficit[1:].any()
+
+
+def test_a_polydisperse_bed_wetted_at_once_has_no_deficit(tmp_path):
+    """Radii uniform in 0.4 to 0.6 mm (the bench's range) in a 3 mm box: 60 spheres settle dry for
+    40 ms, then (liquid.added_at = "gas") every pair within S_o of contact and every sphere on a
+    wall bridges in one step, the worst case for the overdraw. The claims on each sphere, its
+    bridges' film-cap shares summed from the positions of that step (the snapshot), stay below 1
+    (measured: at most 0.45; 0.52 to 0.58 in settled beds of 300 and 1000 spheres), so the run's
+    deficit is exactly 0 and the liquid is conserved (1e-12, as for the pour)."""
+    from fluidsweep.physics.bridges import film_share
+
+    settle = 0.04
+    scene = Scene.from_dict({
+        "name": "poly-bed",
+        "domain": {"width": 0.01, "height": 0.012, "thickness": 0.003},
+        "particles": {"count": 60, "radius": 5e-4, "restitution": 0.1,
+                      "radius_distribution": {"kind": "uniform", "min": 4e-4, "max": 6e-4}},
+        "numerics": {"stiffness_scale": 1e-3},
+        "liquid": {"surface_tension": 0.07, "conserve": True, "content": CONTENT, "added_at": "gas",
+                   "wall_bridges": True},
+        "run": {"settle_time": settle, "duration": 0.001, "output_interval": 0.01},
+    })
+    result = run(scene, tmp_path / "run", quiet=True)
+    s, ts = result.summary, result.timeseries
+    with h5py.File(result.path / "snapshots.h5", "r") as h5:
+        frame = int(np.argmin(np.abs(h5["time"][...] - settle)))
+        x, radius = h5["particles/position"][frame], h5["particles/radius"][...]
+    a, b = np.triu_indices(len(x), 1)
+    touching = np.linalg.norm(x[a] - x[b], axis=1) - radius[a] - radius[b] <= 1e-6
+    a, b = a[touching], b[touching]
+    claim = np.zeros(len(x))
+    np.add.at(claim, a, [film_share(radius[i], radius[j]) for i, j in zip(a, b, strict=True)])
+    np.add.at(claim, b, [film_share(radius[j], radius[i]) for i, j in zip(a, b, strict=True)])
+    assert len(a) > 40 and 0.3 < claim.max() < 1.0
+    assert s["bridges_formed"] >= len(a) and s["wall_bridges_formed"] > 5
+    assert s["liquid_deficit_m3"] == 0.0 and (ts["liquid_deficit_m3"] == 0.0).all()
+    initial = math.fsum(CONTENT * 4.0 / 3.0 * math.pi * radius**3)
+    np.testing.assert_allclose(ts["liquid_volume_total"], initial, rtol=1e-12, atol=0)
