@@ -20,15 +20,15 @@ Measured per variant, after `startup` s of gas (left out): the bed pressure drop
 deviation; the CPU and wall time of `Simulation.advance` per simulated second (gas on).
 
 Noise. Delta P of a bubbling bed fluctuates with the bubbles' correlation time, so its mean and std
-over a finite window are uncertain. Their standard errors come from batch means (`common.batch_errors`):
-the window is cut into `batches` equal batches, se(mean) = sd(batch means) / sqrt(B), and se(std)
-from the batch variances by the delta method. A difference from the reference gets its error from
-the batch-wise differences of the two series (paired): variants that start from one bed stay
-correlated for a while, and the paired error is right either way, where sqrt(se^2 + se_ref^2)
-would overstate it. The "repeat" group reruns BASE with the settled bed's velocities perturbed by
-PERTURBATION m/s: a change that should change nothing, so its difference should lie within about two
-of its errors. tau (the integrated autocorrelation time) says how many correlation times a batch
-spans.
+over a finite window are uncertain. Their standard errors come from batch means
+(`analysis.batches.batch_errors`): the window is cut into `batches` equal batches, se(mean) =
+sd(batch means) / sqrt(B), and se(std) from the batch variances by the delta method. A difference
+from the reference gets its error from the batch-wise differences of the two series (paired):
+variants that start from one bed stay correlated for a while, and the paired error is right either
+way, where sqrt(se^2 + se_ref^2) would overstate it. The "repeat" group reruns BASE with the settled
+bed's velocities perturbed by PERTURBATION m/s: a change that should change nothing, so its
+difference should lie within about two of its errors. tau (the integrated autocorrelation time) says
+how many correlation times a batch spans.
 
 Pairing needs the samples at the same times in every variant: they are taken every `every` DEM
 steps, a multiple of the least common multiple of the substeps of all GROUPS (also when `--knobs`
@@ -49,11 +49,12 @@ import time
 
 import numpy as np
 
+from fluidsweep.analysis.batches import batch_errors, correlation_time
 from fluidsweep.engine import RunFailed, Simulation
 from fluidsweep.io.tables import fmt, markdown
 from fluidsweep.numbers import u_mf_wen_yu
 from fluidsweep.scene import Scene
-from fluidsweep.verify.common import batch_errors, code_version, correlation_time, settle, write_study
+from fluidsweep.verify.common import code_version, settle, write_study
 
 FULL = {
     "particles": 300,

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fluidsweep.verify import common, gas
+from fluidsweep.analysis.batches import batch_errors
+from fluidsweep.verify import gas
 
 COLUMNS = {
     "knob", "value", "reference", "cells", "cells_across", "gas_substeps", "gas_tolerance", "gas_algorithm",
@@ -213,7 +214,7 @@ def test_batch_errors_match_theory(phi):
     se^2 of phi = 0.9 low by about 2 sum_k k rho_k / (m tau) = 2 * 90 / (1000 * 19) = 1 %."""
     n, reps, batches = 8000, 300, 8
     x = _ar1(np.random.default_rng(7), phi, n, reps)
-    se = np.array([common.batch_errors(row, batches) for row in x])
+    se = np.array([batch_errors(row, batches) for row in x])
     var_mean = (1 + phi) / ((1 - phi) * n)
     var_std = (1 + phi * phi) / ((1 - phi * phi) * 2 * n)
     assert np.mean(se[:, 0] ** 2) == pytest.approx(var_mean, rel=0.12)
@@ -230,10 +231,10 @@ def test_paired_errors():
     rng = np.random.default_rng(11)
     x, y = _ar1(rng, phi, n, reps), _ar1(rng, phi, n, reps)
     noisy = x + 0.1 * rng.standard_normal((reps, n))
-    independent = np.array([common.batch_errors(a, batches, b) for a, b in zip(x, y, strict=True)])
+    independent = np.array([batch_errors(a, batches, b) for a, b in zip(x, y, strict=True)])
     assert np.mean(independent[:, 0] ** 2) == pytest.approx(2 * (1 + phi) / ((1 - phi) * n), rel=0.12)
     assert np.mean(independent[:, 1] ** 2) == pytest.approx((1 + phi**2) / ((1 - phi**2) * n), rel=0.12)
-    close = np.array([common.batch_errors(a, batches, b) for a, b in zip(noisy, x, strict=True)])
+    close = np.array([batch_errors(a, batches, b) for a, b in zip(noisy, x, strict=True)])
     assert np.mean(close[:, 0] ** 2) == pytest.approx(0.01 / n, rel=0.12)
     assert np.mean(close[:, 1] ** 2) == pytest.approx(0.01 / n, rel=0.12)
-    assert common.batch_errors(x[0], batches, x[0]) == (0.0, 0.0)
+    assert batch_errors(x[0], batches, x[0]) == (0.0, 0.0)
