@@ -125,6 +125,27 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_accuracy(args) -> int:
+    from fluidsweep.analysis.accuracy import write_accuracy
+    from fluidsweep.errors import ReportError
+
+    try:
+        done = write_accuracy(args.dirs, args.out)
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    table = done["table"]
+    print(f"accuracy of {table['setting'].nunique()} settings in {len(args.dirs)} studies: "
+          f"{args.out}/accuracy.md, accuracy.csv, accuracy.parquet, accuracy_cases.csv"
+          + ("" if "skipped" in done["figure"] else ", accuracy.png, accuracy.svg"))
+    for rec in done["recommendations"]:
+        print(f"  {rec['knob']}: " + (rec["chosen"] or f"no recommendation ({rec['why']})"))
+    for note in done["notes"] + ([f"figure skipped: {done['figure']['skipped']}"]
+                                 if "skipped" in done["figure"] else []):
+        print(f"  note: {note}")
+    return 0
+
+
 def _cmd_numbers(args) -> int:
     import json
 
@@ -232,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     add_regime_map_parser(sub)
     add_report_parser(sub)
+    add_accuracy_parser(sub)
     return parser
 
 
@@ -266,6 +288,22 @@ def add_report_parser(subparsers) -> None:
         "results.parquet's mean and std keep the run's own window)",
     )
     p.set_defaults(func=_cmd_report)
+
+
+def add_accuracy_parser(subparsers) -> None:
+    """`fluidsweep accuracy DIR [DIR ...] --out FOLDER` (fluidsweep.analysis.accuracy)."""
+    p = subparsers.add_parser(
+        "accuracy",
+        help="what each variant of a study changes in the headline outputs, against its cost",
+        description="From study directories with [variants]: each variant's change of the mixing rate, "
+        "u_mf and the mean and std of the pressure drop against the base (and against its knob's most "
+        "accurate setting), dry and wet, with standard errors, against the wall time; writes "
+        "accuracy.csv/.parquet, accuracy_cases.csv, accuracy.md (with the recommended settings) and "
+        "accuracy.png/.svg into FOLDER. An output the studies have no table for is skipped with a note.",
+    )
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="study directories (fluidsweep sweep --out DIR)")
+    p.add_argument("--out", required=True, metavar="FOLDER", help="folder for the tables and the figure")
+    p.set_defaults(func=_cmd_accuracy)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -105,6 +105,7 @@ class StudyRun:
                 "scene": study.scene,
                 "set": study.fixed,
                 "sweep": study.sweep,
+                "variants": study.variants,
                 "options": study.options,
             },
         )
