@@ -1,11 +1,12 @@
 """`fluidsweep accuracy DIR [DIR ...] --out FOLDER`: what each numerical knob of a study's
 [variants] changes in the headline outputs, against what it costs (issue 14).
 
-Knobs. A variant's overrides (DIR/study.json, its study file's [variants]) name the scene keys it
-changes; the variants that change the same keys are the settings of one knob, and the base (the
-[set] alone) is a setting of every knob, with the value of a base case's scene.toml. The most
-accurate setting is the one whose value lies furthest in the direction DIRECTIONS gives its key
-("auto" counts as the value the runs used, RESOLVED); a key missing there leaves its knob unranked.
+Knobs. A variant's overrides are the scene keys where its case's scene.toml differs from the base
+case's at the same swept values (what ran, whichever version wrote the study); the variants that
+change the same keys are the settings of one knob, and the base (the [set] alone) is a setting of
+every knob. The most accurate setting is the one whose value lies furthest in the direction
+DIRECTIONS gives its key ("auto" counts as the value the runs used, RESOLVED); a key missing there
+leaves its knob unranked.
 
 Outputs (OUTPUTS), per matched case, dry (gamma = 0) and wet apart:
 - mixing_rate: k of mixing.parquet with its fit's standard error; a bed that did not mix (fit
@@ -51,7 +52,7 @@ from fluidsweep.analysis.derived import VARIANT, bed_keys, swept_columns
 from fluidsweep.analysis.report import load_tables, markdown_table
 from fluidsweep.errors import MissingData, ReportError
 from fluidsweep.io.files import write_parquet, write_text
-from fluidsweep.io.readers import read_scene, read_table
+from fluidsweep.io.readers import read_scene, read_summary, read_table
 
 BASE = "base"  # sweep.study.BASE: the variant of the [set] alone
 NOISE_SIGMAS = 2.0  # within noise: |change| <= 2 standard errors
@@ -77,8 +78,6 @@ OUTPUTS = {  # name -> (label, unit)
     "pressure_drop_mean": ("mean Δp", "Pa"),
     "pressure_drop_std": ("std Δp", "Pa"),
 }
-RERUN = ("run `fluidsweep sweep STUDY.toml --out {root}` again with this version: it skips the complete "
-         "cases and rewrites study.json and the tables")
 
 
 @dataclass
@@ -187,13 +186,12 @@ def load_study(root) -> StudyData:
             "(README, Studies) and run the sweep"
         )
     path = root / "study.json"
-    study = json.loads(path.read_text()) if path.is_file() else {}
-    if "variants" not in study:
-        raise ReportError(f"{path}: no variants recorded (a sweep older than `fluidsweep accuracy` "
-                          f"wrote it): {RERUN.format(root=root)}")
-    if "step_time_s" not in results:
-        raise ReportError(f"{root / 'results.parquet'} has no step_time_s: {RERUN.format(root=root)}")
+    name = json.loads(path.read_text()).get("name", root.name) if path.is_file() else root.name
+    for column in ("step_time_s", *RESOLVED.values()):
+        if column not in results:  # a table written before results.parquet carried it
+            results[column] = _from_summaries(results, root, column)
     keys = [c for c in swept_columns(results) if c != VARIANT]
+    variants = variant_overrides(results, root, keys)
     notes, frames = [], []
     mixing = read_table(root / "mixing.parquet")
     if mixing is None:
@@ -213,7 +211,51 @@ def load_study(root) -> StudyData:
     costs = pd.DataFrame({"variant": ok[VARIANT].to_numpy(), "match": _match(ok, keys).to_numpy(),
                           "condition": _condition(ok), "step_time_s": ok["step_time_s"].to_numpy(float)})
     values = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=VALUE_COLUMNS)
-    return StudyData(study.get("name", root.name), root, study["variants"], values, costs, results, notes)
+    return StudyData(name, root, variants, values, costs, results, notes)
+
+
+def _from_summaries(results: pd.DataFrame, root: Path, column: str) -> np.ndarray:
+    """`column` of each ok case's summary.json (NaN where it has none)."""
+    out = np.full(len(results), math.nan)
+    for i, (status, case_dir) in enumerate(zip(results["status"], results["case_dir"], strict=True)):
+        if status == "ok" and (root / case_dir / "summary.json").is_file():
+            value = read_summary(root / case_dir).get(column)
+            out[i] = math.nan if value is None else value
+    return out
+
+
+def _flat(scene: dict) -> dict:
+    """A resolved scene's keys as "table.key" (top-level keys as they are)."""
+    out = {}
+    for table, value in scene.items():
+        if isinstance(value, dict):
+            out |= {f"{table}.{k}": v for k, v in value.items()}
+        else:
+            out[table] = value
+    return out
+
+
+def variant_overrides(results: pd.DataFrame, root: Path, keys: list[str]) -> dict[str, dict]:
+    """Each variant's overrides, in the order of the table: the scene keys where a case of it
+    differs from the base case at the same swept values (their scene.toml, as they ran)."""
+    match = _match(results, keys)
+    base = dict(zip(match[results[VARIANT] == BASE], results.loc[results[VARIANT] == BASE, "case_dir"],
+                    strict=True))
+    out = {}
+    for name in dict.fromkeys(results[VARIANT]):
+        if name == BASE:
+            continue
+        mine = results[(results[VARIANT] == name) & match.isin(list(base))]
+        if mine.empty:
+            raise ReportError(f"{root}: variant {name} has no case at the swept values of a base case")
+        try:
+            scene = _flat(read_scene(root / mine["case_dir"].iloc[0]))
+            reference = _flat(read_scene(root / base[match[mine.index[0]]]))
+        except (FileNotFoundError, ValueError) as exc:  # ValueError: tomllib.TOMLDecodeError
+            raise ReportError(f"{root}: cannot read the scene of {name} or the base: {exc}") from None
+        out[name] = {k: scene.get(k) for k in sorted(scene.keys() | reference.keys())
+                     if scene.get(k) != reference.get(k)}
+    return out
 
 
 def setting(study: StudyData, name: str, keys) -> tuple[dict, str]:

@@ -107,7 +107,7 @@ def write_study(root, variants=VARIANTS):
         "variants": variants,
     })
     root.mkdir(parents=True, exist_ok=True)
-    write_json(root / "study.json", {"name": definition.name, "variants": definition.variants})
+    write_json(root / "study.json", {"name": definition.name})
     cases, records, series = {}, {}, {}
     for case in definition.cases():
         cid, directory = case.case_id, cs.prepare(root, case)
@@ -303,7 +303,7 @@ def test_two_studies_give_rows_each_and_pool_the_cost(study, tmp_path):
     """The same study twice under another name: each row twice, the pooled cost and the choice unchanged."""
     other = tmp_path / "other"
     shutil.copytree(study, other)
-    (other / "study.json").write_text(json.dumps({"name": "copy", "variants": VARIANTS}))
+    (other / "study.json").write_text(json.dumps({"name": "copy"}))
     studies = [accuracy.load_study(study), accuracy.load_study(other)]
     knobs = accuracy.knobs_of(studies)
     table, _ = accuracy.accuracy_table(studies, knobs)
@@ -314,15 +314,68 @@ def test_two_studies_give_rows_each_and_pool_the_cost(study, tmp_path):
     assert chosen["numerics.gas_algorithm"] == "simple" and chosen["gas.cells"] == BASE
 
 
-def test_a_study_without_variants_or_without_a_recorded_one_exits_2(study, tmp_path, capsys):
+def test_a_study_without_variants_exits_2_with_a_clear_message(tmp_path, capsys):
     plain = write_study(tmp_path / "plain", variants={})
     assert main(["accuracy", str(plain), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "has no [variants]" in err and "add a [variants] table" in err
-    old = tmp_path / "old"
-    shutil.copytree(study, old)
-    (old / "study.json").write_text(json.dumps({"name": "old"}))
-    assert main(["accuracy", str(old), "--out", str(tmp_path / "o")]) == 2
-    assert "no variants recorded" in capsys.readouterr().err
     assert main(["accuracy", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
     assert "no such study directory" in capsys.readouterr().err
+
+
+def test_a_study_written_before_the_cost_columns_reads_the_summaries(study, done, tmp_path):
+    """Without study.json and results.parquet's step_time_s and gas_substeps (a sweep of an older
+    version): the variants from the cases' scenes, the costs and "auto" from their summaries."""
+    old = tmp_path / "old"
+    shutil.copytree(study, old)
+    (old / "study.json").unlink()
+    results = pd.read_parquet(old / "results.parquet")
+    write_parquet(old / "results.parquet", results.drop(columns=["step_time_s", "gas_substeps"]))
+    studies = [accuracy.load_study(old)]
+    assert studies[0].variants == VARIANTS and studies[0].name == "old"  # the folder's name
+    knobs = accuracy.knobs_of(studies)
+    table, _ = accuracy.accuracy_table(studies, knobs)
+    pd.testing.assert_frame_equal(table.drop(columns="study"), done[1]["table"].drop(columns="study"))
+    chosen = [r["chosen"] for r in accuracy.recommend(table, knobs, studies)]
+    assert chosen == [r["chosen"] for r in done[1]["recommendations"]]
+
+
+@pytest.mark.slow
+def test_a_real_study_with_two_variants_end_to_end(tmp_path, capsys):
+    """`fluidsweep sweep` of test-bed (60 spheres, gas at 0.6 m/s for 0.1 s after a 0.02 s pour), dry
+    and at 0.01 N/m, base and two variants (6 real cases), then `fluidsweep accuracy`: every value
+    in the table is the study's own (results.parquet, mixing.parquet) and every cost the ratio of the
+    cases' step_time_s. Costs a minute or two of CPU once the kernels are cached (each case's run is
+    ~2 s of stepping), several more on a cold cache: slow."""
+    study = tmp_path / "tiny.toml"
+    study.write_text(
+        'name = "tiny"\nscene = "test-bed"\n[set]\n"run.duration" = 0.1\n"run.output_interval" = 0.002\n'
+        '"output.snapshots" = false\n"gas.inlet_velocity" = 0.6\n'
+        '[sweep]\n"liquid.surface_tension" = [0.0, 0.01]\n'
+        '[variants]\nstiff = { "numerics.stiffness_scale" = 0.002 }\n'
+        'dt-half = { "numerics.dt_safety" = 0.1 }\n'
+    )
+    out = tmp_path / "study"
+    assert main(["sweep", str(study), "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    assert main(["accuracy", str(out), "--out", str(tmp_path / "acc")]) == 0
+    printed = capsys.readouterr().out
+    table = pd.read_parquet(tmp_path / "acc" / "accuracy.parquet")
+    results = pd.read_parquet(out / "results.parquet").set_index(["variant", "surface_tension"])
+    assert results["status"].eq("ok").all()
+    assert set(table.loc[table["reference"] == BASE, "setting"]) == {"stiff", "dt-half"}
+    knobs = {k.label: k.best for k in accuracy.knobs_of([accuracy.load_study(out)])}
+    assert knobs == {"numerics.stiffness_scale": "stiff", "numerics.dt_safety": "dt-half"}
+    for r in table[table["reference"] == BASE].itertuples():
+        gamma = 0.0 if r.condition == "dry" else 0.01
+        column = {"pressure_drop_mean": "pressure_drop_mean_pa", "pressure_drop_std": "pressure_drop_std_pa",
+                  "mixing_rate": "mixing_rate_per_s"}[r.output]
+        assert r.cases == 1
+        assert r.mean == results.loc[(r.setting, gamma), column]
+        assert r.reference_mean == results.loc[(BASE, gamma), column]
+        spent = results.loc[(r.setting, gamma), "step_time_s"] / results.loc[(BASE, gamma), "step_time_s"]
+        assert r.cost_ratio == pytest.approx(spent, rel=1e-12)
+    assert {"pressure_drop_mean", "pressure_drop_std"} <= set(table["output"])
+    assert "u_mf" not in set(table["output"])  # one velocity locates no u_mf: said in the notes
+    assert "u_mf, base: 2 of 2 left out (u_mf not_enough_data 2)" in printed
+    assert (tmp_path / "acc" / "accuracy.png").is_file() and "## Recommended settings" in (
+        tmp_path / "acc" / "accuracy.md").read_text()
