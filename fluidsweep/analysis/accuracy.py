@@ -1,8 +1,8 @@
 """`fluidsweep accuracy DIR [DIR ...] --out FOLDER`: what each numerical knob of a study's
 [variants] changes in the headline outputs, against what it costs (issue 14).
 
-Knobs. A variant's overrides are the scene keys where its case's scene.toml differs from the base
-case's at the same swept values (what ran, whichever version wrote the study); the variants that
+Knobs. A variant's overrides are its table in the study file's [variants], as study.json records it
+(or, for a study.json an older sweep wrote, as the study file it names gives it); the variants that
 change the same keys are the settings of one knob, and the base (the [set] alone) is a setting of
 every knob. The most accurate setting is the one whose value lies furthest in the direction
 DIRECTIONS gives its key ("auto" counts as the value the runs used, RESOLVED); a key missing there
@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,9 +51,10 @@ import pandas as pd
 from fluidsweep.analysis.batches import batch_errors
 from fluidsweep.analysis.derived import VARIANT, bed_keys, swept_columns
 from fluidsweep.analysis.report import load_tables, markdown_table
-from fluidsweep.errors import MissingData, ReportError
+from fluidsweep.errors import MissingData, ReportError, SceneError
 from fluidsweep.io.files import write_parquet, write_text
 from fluidsweep.io.readers import read_scene, read_summary, read_table
+from fluidsweep.scene import Scene
 
 BASE = "base"  # sweep.study.BASE: the variant of the [set] alone
 NOISE_SIGMAS = 2.0  # within noise: |change| <= 2 standard errors
@@ -82,7 +84,8 @@ OUTPUTS = {  # name -> (label, unit)
 
 @dataclass
 class StudyData:
-    """One study directory read for the comparison: `values` has a row per variant, matched case,
+    """One study directory read for the comparison. `variants`: name -> overrides
+    (`recorded_variants`); `values` has a row per variant, matched case,
     output (variant, match, condition, output, value, se, reason: None where it enters, else why not),
     `costs` one per ok case (variant, match, condition, step_time_s)."""
 
@@ -92,6 +95,7 @@ class StudyData:
     values: pd.DataFrame
     costs: pd.DataFrame
     results: pd.DataFrame
+    base: dict = field(default_factory=dict)  # the base's resolved scene, "table.key" -> value
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -105,9 +109,8 @@ def _text(value) -> str:
 
 def _match(frame: pd.DataFrame, keys: list[str]) -> pd.Series:
     """The matched-case key of each row: its values of `keys` as text ("" without keys)."""
-    if not keys:
-        return pd.Series("", index=frame.index)
-    return frame[keys].apply(lambda r: ", ".join(f"{k} = {_text(r[k])}" for k in keys), axis=1)
+    text = [", ".join(f"{k} = {_text(r[k])}" for k in keys) for r in frame[keys].to_dict("records")]
+    return pd.Series(text, index=frame.index, dtype=object)
 
 
 def _condition(frame: pd.DataFrame) -> np.ndarray:
@@ -186,12 +189,12 @@ def load_study(root) -> StudyData:
             "(README, Studies) and run the sweep"
         )
     path = root / "study.json"
-    name = json.loads(path.read_text()).get("name", root.name) if path.is_file() else root.name
+    record = json.loads(path.read_text()) if path.is_file() else {}
     for column in ("step_time_s", *RESOLVED.values()):
         if column not in results:  # a table written before results.parquet carried it
             results[column] = _from_summaries(results, root, column)
     keys = [c for c in swept_columns(results) if c != VARIANT]
-    variants = variant_overrides(results, root, keys)
+    variants = recorded_variants(record, path)
     notes, frames = [], []
     mixing = read_table(root / "mixing.parquet")
     if mixing is None:
@@ -211,7 +214,20 @@ def load_study(root) -> StudyData:
     costs = pd.DataFrame({"variant": ok[VARIANT].to_numpy(), "match": _match(ok, keys).to_numpy(),
                           "condition": _condition(ok), "step_time_s": ok["step_time_s"].to_numpy(float)})
     values = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=VALUE_COLUMNS)
-    return StudyData(name, root, variants, values, costs, results, notes)
+    return StudyData(record.get("name", root.name), root, variants, values, costs, results,
+                     base_scene(results, root, record), notes)
+
+
+def base_scene(results: pd.DataFrame, root: Path, record: dict) -> dict:
+    """The base's resolved scene as "table.key": a base case's scene.toml, else study.json's scene
+    and [set] resolved again (a study folder kept without its cases' scenes); {} without either."""
+    for case_dir in results.loc[results[VARIANT] == BASE, "case_dir"]:
+        if (root / case_dir / "scene.toml").is_file():
+            return _flat(read_scene(root / case_dir))
+    try:
+        return _flat(Scene.from_toml(record["scene"], record.get("set", {})).to_dict())
+    except (KeyError, SceneError):  # no study.json, or its base scene file is gone
+        return {}
 
 
 def _from_summaries(results: pd.DataFrame, root: Path, column: str) -> np.ndarray:
@@ -235,46 +251,40 @@ def _flat(scene: dict) -> dict:
     return out
 
 
-def variant_overrides(results: pd.DataFrame, root: Path, keys: list[str]) -> dict[str, dict]:
-    """Each variant's overrides, in the order of the table: the scene keys where a case of it
-    differs from the base case at the same swept values (their scene.toml, as they ran)."""
-    match = _match(results, keys)
-    base = dict(zip(match[results[VARIANT] == BASE], results.loc[results[VARIANT] == BASE, "case_dir"],
-                    strict=True))
-    out = {}
-    for name in dict.fromkeys(results[VARIANT]):
-        if name == BASE:
-            continue
-        mine = results[(results[VARIANT] == name) & match.isin(list(base))]
-        if mine.empty:
-            raise ReportError(f"{root}: variant {name} has no case at the swept values of a base case")
-        try:
-            scene = _flat(read_scene(root / mine["case_dir"].iloc[0]))
-            reference = _flat(read_scene(root / base[match[mine.index[0]]]))
-        except (FileNotFoundError, ValueError) as exc:  # ValueError: tomllib.TOMLDecodeError
-            raise ReportError(f"{root}: cannot read the scene of {name} or the base: {exc}") from None
-        out[name] = {k: scene.get(k) for k in sorted(scene.keys() | reference.keys())
-                     if scene.get(k) != reference.get(k)}
-    return out
+def recorded_variants(record: dict, path: Path) -> dict[str, dict]:
+    """The study's [variants] (name -> overrides as "table.key"): study.json's, or, where an older
+    sweep did not record them, those of the study file it names (`source`)."""
+    if "variants" in record:
+        return record["variants"]
+    source = Path(record.get("source") or "")
+    try:
+        table = tomllib.loads(source.read_text()).get("variants", {})
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ReportError(
+            f"{path} records no variants (missing, or an older sweep wrote it), and the study file "
+            f"{str(source)!r} cannot be read ({exc}): put the study file back there, or run "
+            "`fluidsweep sweep STUDY.toml --out DIR` again with this version (complete cases are "
+            "skipped; study.json is rewritten)"
+        ) from None
+    return {name: _flat(overrides) for name, overrides in table.items()}
 
 
 def setting(study: StudyData, name: str, keys) -> tuple[dict, str]:
     """Setting `name` of a study for scene keys `keys`: ({key: value}, as text). The value is the
-    variant's override, else the base cases' scene.toml; "auto" of a RESOLVED key is the median of
-    what the setting's ok cases used ("auto (20 used)" in the text)."""
+    variant's override, else the base's (`base_scene`; None where unknown); "auto" of a RESOLVED key
+    is the median of what the setting's ok cases used ("auto (20 used)" in the text)."""
     results = study.results
-    base = results[results[VARIANT] == BASE]
-    scene = read_scene(study.root / base["case_dir"].iloc[0]) if len(base) else {}
     ok = results[(results[VARIANT] == name) & (results["status"] == "ok")]
     values, texts = {}, []
     for key in keys:
-        table, _, item = key.partition(".")
-        written = study.variants.get(name, {}).get(key, (scene.get(table) or {}).get(item))
+        written = study.variants.get(name, {}).get(key, study.base.get(key))
         auto = written == "auto" and RESOLVED.get(key) in ok
         used = ok[RESOLVED[key]].to_numpy(dtype=float) if auto else np.empty(0)
         used = used[np.isfinite(used)]
         values[key] = float(np.median(used)) if used.size else written
-        texts.append(f"{written} ({_text(values[key])} used)" if used.size else _text(written))
+        texts.append(f"{written} ({_text(values[key])} used)" if used.size else
+                     "unknown (no scene.toml of a base case, no base scene in study.json)" if written is None
+                     else _text(written))
     return values, ", ".join(texts)
 
 
@@ -372,7 +382,7 @@ def compare(study: StudyData, setting: str, reference: str, knob: str) -> tuple[
             "output": output, "unit": OUTPUTS[output][1], "condition": condition, "cases": n,
             "mean": s, "mean_se": se_s, "reference_mean": r, "reference_mean_se": se_r,
             "change": s - r, "change_se": se,
-            "rel_change": s / r - 1 if r != 0 else math.nan,  # d(S/R) = dS / R - S dR / R^2:
+            "rel_change": s / r - 1 if r != 0 else math.nan,  # d(S / R) = dS / R - S dR / R^2
             "rel_change_se": math.hypot(se_s / r, s * se_r / r**2) if r != 0 else math.nan,
             "z_max": float(np.max(_z(g["change"], g["change_se"]))),
             "within_noise": bool(abs(s - r) <= NOISE_SIGMAS * se),

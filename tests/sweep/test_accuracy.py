@@ -27,9 +27,11 @@ import pytest
 
 from fluidsweep.analysis import accuracy
 from fluidsweep.cli import main
+from fluidsweep.errors import ReportError
 from fluidsweep.io.files import write_json, write_parquet
 from fluidsweep.sweep import cases as cs
 from fluidsweep.sweep.study import BASE, Study
+from fluidsweep.sweep.studyrun import StudyRun
 from fluidsweep.sweep.tables import write_tables
 
 GAMMAS, VELOCITIES = (0.0, 0.01), (0.4, 0.6)
@@ -106,8 +108,7 @@ def write_study(root, variants=VARIANTS):
         "sweep": {"liquid.surface_tension": list(GAMMAS), "gas.inlet_velocity": list(VELOCITIES)},
         "variants": variants,
     })
-    root.mkdir(parents=True, exist_ok=True)
-    write_json(root / "study.json", {"name": definition.name})
+    StudyRun(definition, root, client=None)  # writes study.json as the sweep does
     cases, records, series = {}, {}, {}
     for case in definition.cases():
         cid, directory = case.case_id, cs.prepare(root, case)
@@ -303,7 +304,8 @@ def test_two_studies_give_rows_each_and_pool_the_cost(study, tmp_path):
     """The same study twice under another name: each row twice, the pooled cost and the choice unchanged."""
     other = tmp_path / "other"
     shutil.copytree(study, other)
-    (other / "study.json").write_text(json.dumps({"name": "copy"}))
+    record = json.loads((other / "study.json").read_text())
+    (other / "study.json").write_text(json.dumps(record | {"name": "copy"}))
     studies = [accuracy.load_study(study), accuracy.load_study(other)]
     knobs = accuracy.knobs_of(studies)
     table, _ = accuracy.accuracy_table(studies, knobs)
@@ -323,21 +325,52 @@ def test_a_study_without_variants_exits_2_with_a_clear_message(tmp_path, capsys)
     assert "no such study directory" in capsys.readouterr().err
 
 
-def test_a_study_written_before_the_cost_columns_reads_the_summaries(study, done, tmp_path):
-    """Without study.json and results.parquet's step_time_s and gas_substeps (a sweep of an older
-    version): the variants from the cases' scenes, the costs and "auto" from their summaries."""
-    old = tmp_path / "old"
-    shutil.copytree(study, old)
-    (old / "study.json").unlink()
-    results = pd.read_parquet(old / "results.parquet")
-    write_parquet(old / "results.parquet", results.drop(columns=["step_time_s", "gas_substeps"]))
-    studies = [accuracy.load_study(old)]
-    assert studies[0].variants == VARIANTS and studies[0].name == "old"  # the folder's name
+def same_analysis(root, done):
+    """The analysis of the study in `root` is the fixture's, but for the study's name."""
+    studies = [accuracy.load_study(root)]
     knobs = accuracy.knobs_of(studies)
+    assert {k.label: (k.settings, k.best) for k in knobs} == {
+        k.label: (k.settings, k.best) for k in done[1]["knobs"]}
     table, _ = accuracy.accuracy_table(studies, knobs)
     pd.testing.assert_frame_equal(table.drop(columns="study"), done[1]["table"].drop(columns="study"))
-    chosen = [r["chosen"] for r in accuracy.recommend(table, knobs, studies)]
-    assert chosen == [r["chosen"] for r in done[1]["recommendations"]]
+    chosen = {r["knob"]: r["chosen"] for r in accuracy.recommend(table, knobs, studies)}
+    assert chosen == {r["knob"]: r["chosen"] for r in done[1]["recommendations"]}
+    return studies[0]
+
+
+def test_a_study_of_an_older_version_reads_its_study_file_and_the_summaries(study, done, tmp_path):
+    """A study.json without variants and a results.parquet without step_time_s and gas_substeps (a
+    sweep of an older version): the variants from the study file that study.json names (dotted keys
+    quoted or as nested tables), the costs and "auto" from the cases' summaries."""
+    old = tmp_path / "old"
+    shutil.copytree(study, old)
+    source = tmp_path / "knobs.toml"
+    lines = ["[variants]"]
+    for name, overrides in VARIANTS.items():
+        ((key, value),) = overrides.items()
+        key = key if name == "stiff" else f'"{key}"'  # stiff's unquoted: a nested table
+        lines.append(f"{name} = {{ {key} = {json.dumps(value)} }}")
+    source.write_text("\n".join(lines) + "\n")
+    record = json.loads((old / "study.json").read_text())
+    del record["variants"]
+    (old / "study.json").write_text(json.dumps(record | {"name": "old", "source": str(source)}))
+    results = pd.read_parquet(old / "results.parquet")
+    write_parquet(old / "results.parquet", results.drop(columns=["step_time_s", "gas_substeps"]))
+    assert same_analysis(old, done).variants == VARIANTS
+    source.unlink()
+    with pytest.raises(ReportError, match="records no variants .* put the study file back there"):
+        accuracy.load_study(old)
+
+
+def test_a_study_kept_without_its_cases_scenes_reads_study_json(study, done, tmp_path):
+    """The cases' scene.toml are not kept in the tree (.gitignore): the variants are study.json's
+    and the base's values its scene and [set] resolved again."""
+    kept = tmp_path / "kept"
+    shutil.copytree(study, kept)
+    for scene in kept.glob("cases/*/scene.toml"):
+        scene.unlink()
+    loaded = same_analysis(kept, done)
+    assert loaded.variants == VARIANTS and loaded.name == "accuracy-test"
 
 
 @pytest.mark.slow
