@@ -375,7 +375,7 @@ def test_a_study_kept_without_its_cases_scenes_reads_study_json(study, done, tmp
 
 @pytest.mark.slow
 def test_a_real_study_with_two_variants_end_to_end(tmp_path, capsys):
-    """`fluidsweep sweep` of test-bed (60 spheres, gas at 0.6 m/s for 0.1 s after a 0.02 s pour), dry
+    """`fluidsweep sweep` of test-bed (60 spheres, gas at 1.2 m/s for 0.1 s after a 0.02 s pour), dry
     and at 0.01 N/m, base and two variants (6 real cases), then `fluidsweep accuracy`: every value
     in the table is the study's own (results.parquet, mixing.parquet) and every cost the ratio of the
     cases' step_time_s. Costs a minute or two of CPU once the kernels are cached (each case's run is
@@ -383,7 +383,7 @@ def test_a_real_study_with_two_variants_end_to_end(tmp_path, capsys):
     study = tmp_path / "tiny.toml"
     study.write_text(
         'name = "tiny"\nscene = "test-bed"\n[set]\n"run.duration" = 0.1\n"run.output_interval" = 0.002\n'
-        '"output.snapshots" = false\n"gas.inlet_velocity" = 0.6\n'
+        '"output.snapshots" = false\n"gas.inlet_velocity" = 1.2\n'
         '[sweep]\n"liquid.surface_tension" = [0.0, 0.01]\n'
         '[variants]\nstiff = { "numerics.stiffness_scale" = 0.002 }\n'
         'dt-half = { "numerics.dt_safety" = 0.1 }\n'
