@@ -307,7 +307,7 @@ class Books:
         f, tq, hist = np.zeros_like(s.f), np.zeros_like(s.tq), s.hist.copy()
         args = (s.x, s.v, s.w, s.radius, s.mass, s.pairs, hist, f, tq, sim.contact)
         if sim.bridge is not None:
-            film = sim.setup.film(sim.bridge, s.liquid.copy(), np.zeros(s.n))
+            film = sim.setup.film(sim.bridge, s.liquid.copy(), np.zeros(s.n), np.zeros(s.n))
             forces.pair_forces_wet(*args, sim.bridge, film, sim.dt, s.n)
         else:
             forces.pair_forces(*args, sim.dt, s.n)
