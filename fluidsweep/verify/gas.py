@@ -7,7 +7,8 @@ state)`), so differences between variants come from the knob, not from the pour.
 once with superficial velocity `velocity` (about 1.8 u_mf, Wen-Yu u_mf = 0.55 m/s for these
 spheres). Four knobs (GROUPS) are varied around BASE:
 - grid resolution: `cells_across` square cells across the width (gas.cells = [nx, round(H nx / W)]);
-- numerics.gas_substeps: DEM steps per gas step (gas dt = substeps x DEM dt);
+- numerics.gas_substeps: DEM steps per gas step (gas dt = substeps x DEM dt), and "auto"
+  (`coupling.gas_phase.choose_substeps`: 41 on this bed, bound by the gas Courant number);
 - numerics.gas_tolerance: SIMPLE's stopping residual;
 - numerics.gas_algorithm: SIMPLE at the base tolerance, PISO with 2 and 3 pressure corrections
   (numerics.gas_piso_correctors) and PISO 2 at 20 and 50 substeps (issue 12), all against SIMPLE at
@@ -31,8 +32,10 @@ difference should lie within about two of its errors. tau (the integrated autoco
 how many correlation times a batch spans.
 
 Pairing needs the samples at the same times in every variant: they are taken every `every` DEM
-steps, a multiple of the least common multiple of the substeps of all GROUPS (also when `--knobs`
-runs only some), so each falls right after a gas step of every variant; a row may then pair with a
+steps, a multiple of the least common multiple of the substeps of all GROUPS ("auto" as it resolves
+on the bed; also when `--knobs` runs only some), so each falls right after a gas step of every
+variant (with auto's 41 in the lcm that is every 4100 DEM steps, 8 ms: a third of Delta P's
+correlation time, so the coarser sampling costs the errors little); a row may then pair with a
 reference at other substeps (PISO at 20 and 50 with SIMPLE at 10), and a partial table samples at the
 full table's times.
 
@@ -50,6 +53,7 @@ import time
 import numpy as np
 
 from fluidsweep.analysis.batches import batch_errors, correlation_time
+from fluidsweep.coupling.gas_phase import choose_substeps
 from fluidsweep.engine import RunFailed, Simulation
 from fluidsweep.io.tables import fmt, markdown
 from fluidsweep.numbers import u_mf_wen_yu
@@ -98,7 +102,7 @@ ALGORITHMS = ([("simple 1e-8", {"gas_tolerance": 1e-8}),
                ("piso 2, substeps 50", dict(PISO, gas_substeps=50))], "simple 1e-8")
 GROUPS = {
     "cells_across": one_knob("cells_across", (5, 10, 20), 20),
-    "gas_substeps": one_knob("gas_substeps", (5, 10, 20, 50), 5),
+    "gas_substeps": one_knob("gas_substeps", (5, 10, 20, 50, "auto"), 5),
     "gas_tolerance": one_knob("gas_tolerance", (1e-8, 1e-6, 1e-4, 1e-3), 1e-8),
     "gas_algorithm": ALGORITHMS,
 }
@@ -156,6 +160,7 @@ def measure(cfg: dict, setting: dict, settled, dt: float, substep_lcm: int, pert
     samples = math.ceil(cfg["window"] / (every * dt))
     cells = sim.gas.grid
     row = dict(setting, cells=f"{cells.nx} x {cells.ny}", gas_dt_s=sim.gas.dt, weight_pa=bed_weight(sim),
+               substeps_used=sim.gas.substeps, substeps_rule=sim.gas.substeps_rule,
                cell_diameters=cells.dx / (2 * sim.state.radius.max()))
     dp = np.empty(samples)
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -272,11 +277,12 @@ def main(args: argparse.Namespace) -> int:
     for entries, _ in groups.values():
         for _, changes in entries:
             settings.setdefault(setting_key(base, changes), dict(base, **changes))
-    # Sample times from the substeps of every group, so that a partial table samples as the full one.
-    lcm = math.lcm(base["gas_substeps"], *(dict(base, **changes)["gas_substeps"]
-                                           for entries, _ in every_group.values() for _, changes in entries))
     version = code_version()
     settled, dt = settle(bed_scene(cfg, None))
+    # Sample times from the substeps of every group, so that a partial table samples as the full one.
+    every_setting = [base] + [dict(base, **changes)
+                              for entries, _ in every_group.values() for _, changes in entries]
+    lcm = math.lcm(*(choose_substeps(bed_scene(cfg, s), dt)[0] for s in every_setting))
     runs, series = {}, {}
     for key, s in settings.items():
         runs[key], series[key] = measure(cfg, s, settled, dt, lcm)
@@ -300,7 +306,7 @@ COLUMNS = {
     "reference": "ref",
     "cells": "cells",
     "cell_diameters": "cell/d",
-    "gas_substeps": "substeps",
+    "substeps_used": "substeps",
     "gas_tolerance": "tolerance",
     "gas_algorithm": "algorithm",
     "gas_piso_correctors": "correctors",

@@ -125,7 +125,8 @@ def test_knobs_act_as_set(table):
         n = row["cells_across"]
         assert row["cells"] == f"{n} x {round(h * n / w)}"
         assert row["cell_diameters"] == pytest.approx(w / n / diameter, rel=1e-12)
-    dem_dt = table["gas_dt_s"] / table["gas_substeps"]
+    assert (table["substeps_used"] == table["gas_substeps"]).all()  # no "auto" in the quick table
+    dem_dt = table["gas_dt_s"] / table["substeps_used"]
     assert dem_dt.to_numpy() == pytest.approx(dem_dt.iloc[0], rel=1e-12)
     for col in ("mean_pa", "std_pa", "se_mean_pa", "se_std_pa", "cpu_per_sim_s", "iterations_per_step"):
         assert (table[col] > 0).all(), col
