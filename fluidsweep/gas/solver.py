@@ -50,7 +50,8 @@ from numba import njit
 
 from fluidsweep.errors import GasDiverged, GasNotConverged
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
-from fluidsweep.gas.linear import pressure_solve, rb_gauss_seidel, residual_rows, row_order_sum
+from fluidsweep.gas.halo import MESSAGES, RECEIVED, gather_rows, refresh, unknown_rows, whole
+from fluidsweep.gas.linear import pressure_solve, rb_half_sweep, residual_rows, row_order_sum
 from fluidsweep.gas.multigrid import CONSTANT, HARMONIC, mg_setup, mg_solve
 from fluidsweep.gas.multigrid import MAX_ITER as MG_MAX_ITER
 from fluidsweep.gas.multigrid import RTOL as MG_RTOL
@@ -236,23 +237,8 @@ def outlet_velocity(uy, out_area, outflow):
 
 
 @njit(cache=True, error_model="numpy")
-def boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol, section):
-    """Walls u_x = 0 and inlet eps_f u_y = U set in the fields; returns the outlet's volume flow
-    (inflow minus d(gas volume)/dt: the global mass balance, m^3/s), the outlet faces' areas
-    eps_f A and the flux scale of the mass residual (module docstring). section = W T."""
-    ny, nx = eps.shape
-    for j in range(ny):
-        ux[j, 0] = 0.0
-        ux[j, nx] = 0.0
-    for i in range(nx):
-        uy[0, i] = inlet / ey[0, i]
-    outflow, flux_ref = global_balance(eps - eps_old, rho, inv_dt, inlet, vol, section)
-    return outflow, ey[ny] * ay, flux_ref
-
-
-@njit(cache=True, error_model="numpy")
 def global_balance(d_eps, rho, inv_dt, inlet, vol, section):
-    """The outlet's volume flow (m^3/s) and the flux scale of the mass residual (`boundary_values`)
+    """The outlet's volume flow (m^3/s) and the flux scale of the mass residual (`step_setup`)
     from eps - eps_old of the whole grid (the slab step gathers it)."""
     inflow = inlet * section
     outflow = inflow - row_order_sum(d_eps) * vol * inv_dt
@@ -285,88 +271,254 @@ def correction_factors(d_x, d_y, ex, ey, apx, apy, ax, ay):
             d_y[j, i] = ey[j, i] * ay / apy[j, i]
 
 
+# What a kernel returns besides its iteration count; `step_report` turns it into the report or an error.
+CONVERGED, NOT_CONVERGED, DIVERGED, BAD_VOID_FRACTION, BAD_DRAG, MPI_FAILED = range(6)
+
+
 @njit(cache=True, error_model="numpy")
-def step_setup(ux, uy, eps, eps_old, rho, inv_dt, inlet, ay, vol, section):
-    """What both algorithms start a gas step from: eps on the x and y faces at the new and old time
-    levels, and `boundary_values` (walls and inlet set in ux, uy; outlet flow, outlet face areas,
-    flux scale)."""
+def step_setup(ux, uy, eps, eps_old, kx, ky, rho, inv_dt, inlet, ay, vol, section, slab, stats):
+    """What both algorithms start a gas step from, on the local arrays of `slab` (`halo`): the halos
+    of eps and eps_old refreshed; one gather of the input checks and of the owned rows' sums of
+    eps - eps_old and |eps - eps_old|, from which the outlet's volume flow (inflow minus d(gas
+    volume)/dt: the global mass balance, m^3/s) and the flux scale of the mass residual (module
+    docstring) are summed in row order; eps on the x and y faces at the new and old time levels
+    (the y faces' halos refreshed: the halo face below needs eps two rows down); walls u_x = 0 and
+    inlet eps_f u_y = U set in ux, uy.
+
+    Returns (status: NOT_CONVERGED to go on, else BAD_VOID_FRACTION, BAD_DRAG or MPI_FAILED on
+    every rank; ex, ey, ex_old, ey_old, outflow, the outlet faces' areas eps_f A, flux scale).
+    section = W T.
+    """
+    m, nx = eps.shape
+    none = np.empty((0, nx))
+    err = refresh(slab, eps, eps_old, none, none, stats)
+    j0, n, nf = slab.lo, slab.n, slab.n + int(slab.top)
+    bad_eps = bad_k = 0.0
+    sums = np.empty((n, 2))
+    for j in range(j0, j0 + n):
+        s = s_abs = 0.0
+        for i in range(nx):
+            e, e_old = eps[j, i], eps_old[j, i]
+            if not (e > 0.0 and e <= 1.0 and e_old > 0.0 and e_old <= 1.0):
+                bad_eps = 1.0
+            d = e - e_old
+            s += d
+            s_abs += abs(d)
+        sums[j - j0, 0] = s
+        sums[j - j0, 1] = s_abs
+        for i in range(nx + 1):
+            if kx[j, i] < 0.0:
+                bad_k = 1.0
+    for j in range(j0, j0 + nf):
+        for i in range(nx):
+            if ky[j, i] < 0.0:
+                bad_k = 1.0
+    heads, whole, _, e = gather_rows(slab, np.array([bad_eps, bad_k]), sums, np.empty((nf, 0)), stats)
+    err |= e
     ex, ey = x_face_average(eps), y_face_average(eps)
     ex_old, ey_old = x_face_average(eps_old), y_face_average(eps_old)
-    outflow, out_area, flux_ref = boundary_values(ux, uy, eps, eps_old, ey, rho, inv_dt, inlet, ay, vol,
-                                                  section)
-    return ex, ey, ex_old, ey_old, outflow, out_area, flux_ref
+    err |= refresh(slab, none, none, ey, none, stats)
+    for j in range(m):
+        ux[j, 0] = 0.0
+        ux[j, nx] = 0.0
+    if slab.bottom:
+        for i in range(nx):
+            uy[0, i] = inlet / ey[0, i]
+    inflow = inlet * section
+    outflow = inflow - row_order_sum(whole[:, 0].copy()) * vol * inv_dt
+    flux_ref = rho * max(abs(inflow), row_order_sum(whole[:, 1].copy()) * vol * inv_dt, 1e-300)
+    status = NOT_CONVERGED
+    if err != 0:
+        status = MPI_FAILED
+    elif np.any(heads[:, 0] > 0.0):
+        status = BAD_VOID_FRACTION
+    elif np.any(heads[:, 1] > 0.0):
+        status = BAD_DRAG
+    return status, ex, ey, ex_old, ey_old, outflow, ey[m] * ay, flux_ref
 
 
 @njit(cache=True, error_model="numpy")
-def simple_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
-                  inlet, dx, dy, depth, width, alpha_u, alpha_p, tol, max_iter, sweeps, history, solver=0):
-    """The SIMPLE iterations of one gas step (module docstring), compiled whole: ux, uy, p are the
-    first guesses and are overwritten with the result; history (max_iter, 3) gets the normalised
-    residuals (mass, u_x, u_y) of each iteration.
+def momentum_sweeps(slab, ux, uy, cx, cy, apx, apy, bx, by, sweeps, stats):
+    """`linear.rb_gauss_seidel` of u_x (the coefficient tuple cx of `ux_coefficients`) and u_y (cy)
+    with diagonals apx, apy and sources bx, by on the slab's unknowns: each colour of u_x and of u_y
+    (they do not couple within the sweeps), then a halo refresh, so that each colour sees the values
+    it sees on one rank. Returns MPI's error code."""
+    xj0, xj1, yj0, yj1 = unknown_rows(slab)
+    nx = uy.shape[1]
+    none = np.empty((0, nx))
+    err = 0
+    for _ in range(sweeps):
+        for colour in range(2):
+            c = (colour + slab.off) & 1  # the colour of global row parity, as on one rank
+            rb_half_sweep(ux, cx[0], cx[1], cx[2], cx[3], apx, bx, xj0, xj1, 1, nx, c)
+            rb_half_sweep(uy, cy[0], cy[1], cy[2], cy[3], apy, by, yj0, yj1, 0, nx, c)
+            err |= refresh(slab, ux, none, uy, none, stats)
+    return err
 
-    Returns (iterations, converged, finite). Every global sum is `linear.row_order_sum` (rows, then
-    row sums in order), so a slab step that gathers per-row sums has these bits.
+
+@njit(cache=True, error_model="numpy")
+def gather_step(slab, head, res_x, res_y, imbalance, c_x, c_y, with_imbalance, with_matrix, stats):
+    """The gather of a SIMPLE iteration or a PISO correction: every rank's `head` (max |eps_f u_y|,
+    a flag) and, per owned row, the momentum residual rows res_x (q, m) (residuals and scales:
+    q = 2, or none: q = 0), the sum of |imbalance|, the imbalance itself (`with_imbalance`) and c_x
+    (`with_matrix`); per owned y face res_y (q, m + 1) and c_y (`with_matrix`).
+
+    Returns (heads (K, len(head)); per row of the grid the q residual columns and the sum of
+    |imbalance| (ny, q + 1); per face the q residual columns (ny + 1, q); the whole imbalance, c_x
+    and c_y (0 columns where not gathered); MPI's error code).
     """
-    ny, nx = eps.shape
+    j0, n, nf = slab.lo, slab.n, slab.n + int(slab.top)
+    nx = imbalance.shape[1]
+    q = res_x.shape[0]
+    wi = nx if with_imbalance else 0
+    wx = nx + 1 if with_matrix else 0
+    wy = nx if with_matrix else 0
+    cells = np.empty((n, q + 1 + wi + wx))
+    faces = np.empty((nf, q + wy))
+    for j in range(n):
+        for k in range(q):
+            cells[j, k] = res_x[k, j0 + j]
+        s = 0.0
+        for i in range(nx):
+            s += abs(imbalance[j0 + j, i])
+        cells[j, q] = s
+        for i in range(wi):
+            cells[j, q + 1 + i] = imbalance[j0 + j, i]
+        for i in range(wx):
+            cells[j, q + 1 + wi + i] = c_x[j0 + j, i]
+    for j in range(nf):
+        for k in range(q):
+            faces[j, k] = res_y[k, j0 + j]
+        for i in range(wy):
+            faces[j, q + i] = c_y[j0 + j, i]
+    heads, cells, faces, err = gather_rows(slab, head, cells, faces, stats)
+    rows = np.ascontiguousarray(cells[:, :q + 1])
+    face_rows = np.ascontiguousarray(faces[:, :q])
+    imb = np.ascontiguousarray(cells[:, q + 1:q + 1 + wi])
+    cx = np.ascontiguousarray(cells[:, q + 1 + wi:])
+    cy = np.ascontiguousarray(faces[:, q:])
+    return heads, rows, face_rows, imb, cx, cy, err
+
+
+@njit(cache=True, error_model="numpy")
+def momentum_residuals(rows, face_rows):
+    """The normalised u_x and u_y residuals from the gathered per-row residuals and scales (columns
+    0 and 1 of rows (ny, .) and face_rows (ny + 1, .)), summed in row order."""
+    scale = max(row_order_sum(rows[:, 1].copy()) + row_order_sum(face_rows[:, 1].copy()), 1e-300)
+    return row_order_sum(rows[:, 0].copy()) / scale, row_order_sum(face_rows[:, 0].copy()) / scale
+
+
+@njit(cache=True, error_model="numpy")
+def correct(slab, ux, uy, p, p_top, d_x, d_y, p_all, alpha, ux_du, uy_du, nb_x, nb_y):
+    """The corrections of one p' solve on the local arrays, from the whole-grid p' p_all: u += u',
+    u' = d (p'_P - p'_N) on every local interior face (the halos are refreshed after); with PISO's
+    du arrays (0 rows otherwise) du = nb + u'; p += alpha p' and the reference p -= mean(p[ny - 1])
+    from the copy p_top of the top row that every rank keeps (the same bits everywhere)."""
+    m, nx = p.shape
+    ny = p_all.shape[0]
+    off = slab.off
+    piso = ux_du.shape[0] > 0
+    for j in range(m):
+        for i in range(1, nx):
+            dp = d_x[j, i] * (p_all[off + j, i - 1] - p_all[off + j, i])
+            ux[j, i] += dp
+            if piso:
+                ux_du[j, i] = nb_x[j, i] + dp
+    for j in range(1, m):
+        for i in range(nx):
+            dp = d_y[j, i] * (p_all[off + j - 1, i] - p_all[off + j, i])
+            uy[j, i] += dp
+            if piso:
+                uy_du[j, i] = nb_y[j, i] + dp
+    p += alpha * p_all[off:off + m]
+    p_top += alpha * p_all[ny - 1]
+    shift = row_order_sum(p_top) / nx
+    p -= shift
+    p_top -= shift
+
+
+@njit(cache=True, error_model="numpy")
+def simple_kernel(ux, uy, p, p_top, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
+                  inlet, dx, dy, depth, width, alpha_u, alpha_p, tol, max_iter, sweeps, history, solver, slab,
+                  stats):
+    """The SIMPLE iterations of one gas step (module docstring), compiled whole, on the local arrays
+    of `slab` (`halo.Slab`; a serial step passes `halo.whole`): ux, uy, p and p_top (the top row of
+    p, on every rank) are the first guesses and are overwritten with the result; history
+    (max_iter, 3) gets the normalised residuals (mass, u_x, u_y) of each iteration; stats (2,) adds
+    up the MPI calls and the doubles they brought.
+
+    Per iteration: the momentum residuals at the iterate, the under-relaxed sweeps (a halo refresh
+    after every colour), the outlet (its sums lie in the top slab's top row), one gather (per-row
+    residuals and sums of |imbalance|, max |eps_f u_y| and, for the banded solve, the p' system),
+    the p' solve of the whole system on every rank (a global solve: its answer cannot depend on the
+    decomposition), the corrections and a halo refresh. Every global sum is `linear.row_order_sum`
+    over gathered per-row sums, so every decomposition gives these bits.
+
+    Returns (iterations, status): CONVERGED, NOT_CONVERGED (the cap), DIVERGED (a residual or p'
+    not finite), BAD_VOID_FRACTION, BAD_DRAG or MPI_FAILED, the same on every rank.
+    """
+    m, nx = eps.shape
     ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
-    ex, ey, ex_old, ey_old, outflow, out_area, flux_ref = step_setup(ux, uy, eps, eps_old, rho, inv_dt,
-                                                                     inlet, ay, vol, width * depth)
-    rows_x = np.zeros((2, ny))
-    rows_y = np.zeros((2, ny + 1))
+    status, ex, ey, ex_old, ey_old, outflow, out_area, flux_ref = step_setup(
+        ux, uy, eps, eps_old, kx, ky, rho, inv_dt, inlet, ay, vol, width * depth, slab, stats)
+    if status != NOT_CONVERGED:
+        return 0, status
+    xj0, xj1, yj0, yj1 = unknown_rows(slab)
+    faces = slice(slab.lo, slab.lo + slab.n + int(slab.top))
+    system = solver == 0  # the banded solve gathers the p' system; the multigrid solves it in place
+    none = np.empty((0, nx))
+    rows_x = np.zeros((2, m))
+    rows_y = np.zeros((2, m + 1))
     factor = np.zeros((0, nx + 1))
-    d_x = np.zeros((ny, nx + 1))
-    d_y = np.zeros((ny + 1, nx))
+    d_x = np.zeros((m, nx + 1))
+    d_y = np.zeros((m + 1, nx))
     it = 0
-    r_mass = r_x = r_y = 0.0
     for it in range(1, max_iter + 1):
         fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
-        ae_x, aw_x, an_x, as_x, ap_x, bx = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu,
-                                                           rho * inv_dt, dx, dy, depth)
-        ae_y, aw_y, an_y, as_y, ap_y, by = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu,
-                                                           rho * inv_dt, g_rho, dx, dy, depth)
+        cx = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu, rho * inv_dt, dx, dy, depth)
+        cy = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu, rho * inv_dt, g_rho, dx, dy, depth)
+        bx, by = cx[5], cy[5]
         add_pressure_force(bx, by, p, ex, ey, ax, ay)
-        residual_rows(ux, ae_x, aw_x, an_x, as_x, ap_x, bx, 0, ny, 1, nx, rows_x[0], rows_x[1])
-        residual_rows(uy, ae_y, aw_y, an_y, as_y, ap_y, by, 1, ny, 0, nx, rows_y[0], rows_y[1])
-        res_x, scale_x = row_order_sum(rows_x[0]), row_order_sum(rows_x[1])
-        res_y, scale_y = row_order_sum(rows_y[0]), row_order_sum(rows_y[1])
-        scale = max(scale_x + scale_y, 1e-300)
+        residual_rows(ux, cx[0], cx[1], cx[2], cx[3], cx[4], bx, xj0, xj1, 1, nx, rows_x[0], rows_x[1])
+        residual_rows(uy, cy[0], cy[1], cy[2], cy[3], cy[4], by, yj0, yj1, 0, nx, rows_y[0], rows_y[1])
 
         # Momentum, under-relaxed: (a_P/alpha) u = sum a_nb u_nb + b + (1 - alpha) (a_P/alpha) u_prev.
-        apx, apy = ap_x / alpha_u, ap_y / alpha_u
-        rb_gauss_seidel(ux, ae_x, aw_x, an_x, as_x, apx, bx + (1 - alpha_u) * apx * ux, 0, ny, 1, nx, sweeps)
-        rb_gauss_seidel(uy, ae_y, aw_y, an_y, as_y, apy, by + (1 - alpha_u) * apy * uy, 1, ny, 0, nx, sweeps)
-        outlet_velocity(uy, out_area, outflow)
+        apx, apy = cx[4] / alpha_u, cy[4] / alpha_u
+        err = momentum_sweeps(slab, ux, uy, cx, cy, apx, apy, bx + (1 - alpha_u) * apx * ux,
+                              by + (1 - alpha_u) * apy * uy, sweeps, stats)
+        if slab.top:
+            outlet_velocity(uy, out_area, outflow)
 
         # Pressure correction (eqs 3-26 to 3-36): u' = d (p'_P - p'_N), d = eps_f A / (a_P/alpha).
         correction_factors(d_x, d_y, ex, ey, apx, apy, ax, ay)
         fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
         imbalance = mass_imbalance(fx, fy, eps, eps_old, rho * inv_dt, vol)
-        flux_scale = max(flux_ref, rho * np.max(np.abs(ey * uy)) * width * depth)
-        r_mass = row_order_sum(np.abs(imbalance)) / flux_scale
-        r_x, r_y = res_x / scale, res_y / scale
+        c_x, c_y = rho * ex * ax * d_x, rho * ey * ay * d_y
+        vmax = np.max(np.abs(ey[faces] * uy[faces]))
+        heads, rows, face_rows, imb, c_x_all, c_y_all, e = gather_step(
+            slab, np.array([vmax]), rows_x, rows_y, imbalance, c_x, c_y, system, system, stats)
+        if err | e:
+            return it, MPI_FAILED
+        flux_scale = max(flux_ref, rho * np.max(heads[:, 0]) * width * depth)
+        r_mass = row_order_sum(rows[:, 2].copy()) / flux_scale
+        r_x, r_y = momentum_residuals(rows, face_rows)
         history[it - 1, 0] = r_mass
         history[it - 1, 1] = r_x
         history[it - 1, 2] = r_y
-        c_x, c_y = rho * ex * ax * d_x, rho * ey * ay * d_y
-        if solver == 1:  # multigrid
+        if system:
+            p_corr, factor, _, _ = pressure_solve(c_x_all, c_y_all, -imb, factor)
+        else:  # multigrid, on one slab covering the grid
             h = mg_setup(c_x, c_y, 2, HARMONIC, CONSTANT)
             p_corr = mg_solve(h, -imbalance, MG_RTOL, MG_MAX_ITER, 1, 1, 0.0)[0]
-        else:
-            p_corr, factor, _, _ = pressure_solve(c_x, c_y, -imbalance, factor)
         if not (np.isfinite(r_mass) and np.isfinite(r_x) and np.isfinite(r_y)
                 and np.all(np.isfinite(p_corr))):
-            return it, False, False
-        for j in range(ny):
-            for i in range(1, nx):
-                ux[j, i] += d_x[j, i] * (p_corr[j, i - 1] - p_corr[j, i])
-        for j in range(1, ny):
-            for i in range(nx):
-                uy[j, i] += d_y[j, i] * (p_corr[j - 1, i] - p_corr[j, i])
-        p += alpha_p * p_corr
-        p -= row_order_sum(p[ny - 1]) / nx
+            return it, DIVERGED
+        correct(slab, ux, uy, p, p_top, d_x, d_y, p_corr, alpha_p, none, none, none, none)
+        if refresh(slab, ux, none, uy, none, stats) != 0:
+            return it, MPI_FAILED
         if max(r_mass, r_x, r_y) < tol:
-            return it, True, True
-    return it, False, True
+            return it, CONVERGED
+    return it, NOT_CONVERGED
 
 
 @njit(cache=True, error_model="numpy")
@@ -399,91 +551,148 @@ def neighbour_part_y(nb, du, a_e, a_w, a_n, a_s, a_p, j0, j1):
 
 
 @njit(cache=True, error_model="numpy")
-def piso_kernel(ux, uy, p, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
-                inlet, dx, dy, depth, width, correctors, sweeps, history, solver=0):
-    """One gas step by PISO (Issa 1986), compiled whole: a momentum predictor with the coefficients
-    of the old velocities and the old pressure (no under-relaxation), then `correctors` pressure
-    corrections. The first is SIMPLE's (u' = d grad p', d = eps_f A / a_P); each later one first
-    adds the neighbour part that the first one dropped, sum a_nb du_nb / a_P with du the previous
-    correction, then corrects the mass balance again. All corrections share one p' matrix (d does
-    not change), so one factorisation serves the step.
+def piso_kernel(ux, uy, p, p_top, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy, rho, mu, inv_dt, g_rho,
+                inlet, dx, dy, depth, width, correctors, sweeps, history, solver, slab, stats):
+    """One gas step by PISO (Issa 1986), compiled whole, on the local arrays of `slab` (as
+    `simple_kernel`): a momentum predictor with the coefficients of the old velocities and the old
+    pressure (no under-relaxation), then `correctors` pressure corrections. The first is SIMPLE's
+    (u' = d grad p', d = eps_f A / a_P); each later one first adds the neighbour part that the first
+    one dropped, sum a_nb du_nb / a_P with du the previous correction, then corrects the mass
+    balance again. All corrections share one p' matrix (d does not change), so one factorisation
+    serves the step, and its coefficients are gathered with the first imbalance only.
 
-    ux, uy, p are overwritten with the result; history (correctors + 1, 3) gets the normalised mass
-    residual before each correction and after the last, and in its last row the momentum residuals
-    of the final fields in the predictor's equations (the splitting error). Returns
-    (correctors, converged, finite); converged: the final mass residual is below 1e-9 (the p' solve's
-    precision), which fails only when the p' solve does.
+    Halo refreshes: after every colour of the predictor, after each neighbour part (u), after each
+    correction (u, and du where another neighbour part follows). One gather per correction, and one
+    after the last with the final imbalance, the momentum residual rows of the final fields in the
+    predictor's equations (the splitting error) and a flag of non-finite fields.
+
+    ux, uy, p, p_top are overwritten with the result; history (correctors + 1, 3) gets the
+    normalised mass residual before each correction and after the last, and in its last row the
+    splitting error. Returns (correctors, status): CONVERGED (the final mass residual is below 1e-9,
+    the p' solve's precision, which fails only when the p' solve does), NOT_CONVERGED, DIVERGED (a
+    residual or a field not finite), BAD_VOID_FRACTION, BAD_DRAG or MPI_FAILED.
     """
-    ny, nx = eps.shape
+    m, nx = eps.shape
     ax, ay, vol = dy * depth, dx * depth, dx * dy * depth
-    ex, ey, ex_old, ey_old, outflow, out_area, flux_ref = step_setup(ux, uy, eps, eps_old, rho, inv_dt,
-                                                                     inlet, ay, vol, width * depth)
+    status, ex, ey, ex_old, ey_old, outflow, out_area, flux_ref = step_setup(
+        ux, uy, eps, eps_old, kx, ky, rho, inv_dt, inlet, ay, vol, width * depth, slab, stats)
+    if status != NOT_CONVERGED:
+        return 0, status
+    xj0, xj1, yj0, yj1 = unknown_rows(slab)
+    faces = slice(slab.lo, slab.lo + slab.n + int(slab.top))
+    none = np.empty((0, nx))
 
     fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
-    ae_x, aw_x, an_x, as_x, ap_x, b0x = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu,
-                                                        rho * inv_dt, dx, dy, depth)
-    ae_y, aw_y, an_y, as_y, ap_y, b0y = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu,
-                                                        rho * inv_dt, g_rho, dx, dy, depth)
-    bx, by = b0x.copy(), b0y.copy()
+    cx = ux_coefficients(ux_old, fx, fy, eps, ex_old, kx, kvx, mu, rho * inv_dt, dx, dy, depth)
+    cy = uy_coefficients(uy_old, fx, fy, eps, ey, ey_old, ky, kvy, mu, rho * inv_dt, g_rho, dx, dy, depth)
+    bx, by = cx[5].copy(), cy[5].copy()
     add_pressure_force(bx, by, p, ex, ey, ax, ay)
-    rb_gauss_seidel(ux, ae_x, aw_x, an_x, as_x, ap_x, bx, 0, ny, 1, nx, sweeps)
-    rb_gauss_seidel(uy, ae_y, aw_y, an_y, as_y, ap_y, by, 1, ny, 0, nx, sweeps)
+    err = momentum_sweeps(slab, ux, uy, cx, cy, cx[4], cy[4], bx, by, sweeps, stats)
 
-    d_x = np.zeros((ny, nx + 1))
-    d_y = np.zeros((ny + 1, nx))
-    correction_factors(d_x, d_y, ex, ey, ap_x, ap_y, ax, ay)
+    d_x = np.zeros((m, nx + 1))
+    d_y = np.zeros((m + 1, nx))
+    correction_factors(d_x, d_y, ex, ey, cx[4], cy[4], ax, ay)
     c_x, c_y = rho * ex * ax * d_x, rho * ey * ay * d_y
     factor = np.zeros((0, nx + 1))
-    if solver == 1:  # multigrid: one hierarchy serves the step's corrections
+    if solver == 1:  # multigrid, on one slab covering the grid: one hierarchy serves the step
         h = mg_setup(c_x, c_y, 2, HARMONIC, CONSTANT)
-    du_x, nb_x = np.zeros((ny, nx + 1)), np.zeros((ny, nx + 1))
-    du_y, nb_y = np.zeros((ny + 1, nx)), np.zeros((ny + 1, nx))
+    du_x, nb_x = np.zeros((m, nx + 1)), np.zeros((m, nx + 1))
+    du_y, nb_y = np.zeros((m + 1, nx)), np.zeros((m + 1, nx))
+    rows_x = np.zeros((2, m))
+    rows_y = np.zeros((2, m + 1))
+    c_x_all, c_y_all = c_x, c_y
+    banded = solver == 0  # the banded solve gathers the p' system; the multigrid solves it in place
     for c in range(correctors + 1):
         if 0 < c < correctors:  # the neighbour part of the previous correction du (Jacobi)
-            neighbour_part_x(nb_x, du_x, ae_x, aw_x, an_x, as_x, ap_x, 0, ny)
-            neighbour_part_y(nb_y, du_y, ae_y, aw_y, an_y, as_y, ap_y, 1, ny)
+            neighbour_part_x(nb_x, du_x, cx[0], cx[1], cx[2], cx[3], cx[4], xj0, xj1)
+            neighbour_part_y(nb_y, du_y, cy[0], cy[1], cy[2], cy[3], cy[4], yj0, yj1)
             ux += nb_x
             uy += nb_y
-        if c < correctors:
+            err |= refresh(slab, ux, none, uy, none, stats)
+        if c < correctors and slab.top:
             outlet_velocity(uy, out_area, outflow)
         fx, fy = mass_fluxes(ux, uy, ex, ey, rho, ax, ay)
         imbalance = mass_imbalance(fx, fy, eps, eps_old, rho * inv_dt, vol)
-        flux_scale = max(flux_ref, rho * np.max(np.abs(ey * uy)) * width * depth)
-        history[c, 0] = row_order_sum(np.abs(imbalance)) / flux_scale
+        head = np.array([np.max(np.abs(ey[faces] * uy[faces])), 0.0])
+        q = 0
+        if c == correctors:  # the splitting error: the final fields in the predictor's equations
+            bx[:] = cx[5]
+            by[:] = cy[5]
+            add_pressure_force(bx, by, p, ex, ey, ax, ay)
+            residual_rows(ux, cx[0], cx[1], cx[2], cx[3], cx[4], bx, xj0, xj1, 1, nx, rows_x[0], rows_x[1])
+            residual_rows(uy, cy[0], cy[1], cy[2], cy[3], cy[4], by, yj0, yj1, 0, nx, rows_y[0], rows_y[1])
+            q = 2
+            finite = np.all(np.isfinite(p)) and np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))
+            head[1] = 0.0 if finite else 1.0
+        heads, rows, face_rows, imb, cx_g, cy_g, e = gather_step(
+            slab, head, rows_x[:q], rows_y[:q], imbalance, c_x, c_y, banded and c < correctors,
+            banded and c == 0, stats)
+        if err | e:
+            return c, MPI_FAILED
+        if banded and c == 0:  # the p' matrix: d does not change within the step
+            c_x_all, c_y_all = cx_g, cy_g
+        flux_scale = max(flux_ref, rho * np.max(heads[:, 0]) * width * depth)
+        history[c, 0] = row_order_sum(rows[:, q].copy()) / flux_scale
         if not np.isfinite(history[c, 0]):
-            return c, False, False
+            return c, DIVERGED
         if c == correctors:
+            history[c, 1], history[c, 2] = momentum_residuals(rows, face_rows)
+            if np.any(heads[:, 1] > 0.0):
+                return c, DIVERGED
             break
         if solver == 1:
             p_corr = mg_solve(h, -imbalance, MG_RTOL, MG_MAX_ITER, 1, 1, 0.0)[0]
         else:
-            p_corr, factor, _, _ = pressure_solve(c_x, c_y, -imbalance, factor)
-        for j in range(ny):
-            for i in range(1, nx):
-                dp = d_x[j, i] * (p_corr[j, i - 1] - p_corr[j, i])
-                ux[j, i] += dp
-                du_x[j, i] = nb_x[j, i] + dp
-        for j in range(1, ny):
-            for i in range(nx):
-                dp = d_y[j, i] * (p_corr[j - 1, i] - p_corr[j, i])
-                uy[j, i] += dp
-                du_y[j, i] = nb_y[j, i] + dp
-        p += p_corr
-        p -= row_order_sum(p[ny - 1]) / nx
+            p_corr, factor, _, _ = pressure_solve(c_x_all, c_y_all, -imb, factor)
+        more = c + 1 < correctors  # another neighbour part follows: du needs its halos
+        correct(slab, ux, uy, p, p_top, d_x, d_y, p_corr, 1.0, du_x, du_y, nb_x, nb_y)
+        err |= refresh(slab, ux, du_x if more else none, uy, du_y if more else none, stats)
+    status = CONVERGED if history[correctors, 0] < 1e-9 else NOT_CONVERGED
+    return correctors, status
 
-    # The splitting error: the final fields in the predictor's momentum equations.
-    bx[:] = b0x
-    by[:] = b0y
-    add_pressure_force(bx, by, p, ex, ey, ax, ay)
-    rows_x = np.zeros((2, ny))
-    rows_y = np.zeros((2, ny + 1))
-    residual_rows(ux, ae_x, aw_x, an_x, as_x, ap_x, bx, 0, ny, 1, nx, rows_x[0], rows_x[1])
-    residual_rows(uy, ae_y, aw_y, an_y, as_y, ap_y, by, 1, ny, 0, nx, rows_y[0], rows_y[1])
-    scale = max(row_order_sum(rows_x[1]) + row_order_sum(rows_y[1]), 1e-300)
-    history[correctors, 1] = row_order_sum(rows_x[0]) / scale
-    history[correctors, 2] = row_order_sum(rows_y[0]) / scale
-    finite = np.all(np.isfinite(p)) and np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))
-    return correctors, finite and history[correctors, 0] < 1e-9, finite
+
+def check_time_step(dt: float, controls: SimpleControls) -> float:
+    """1/dt of a gas step (0 for dt = inf, the steady problem: SIMPLE only)."""
+    if not dt > 0:
+        raise ValueError(f"gas time step must be positive, got {dt}")
+    if math.isinf(dt) and controls.algorithm == "piso":
+        raise ValueError("PISO is a time-stepping scheme: a steady solve (dt = inf) needs SIMPLE")
+    return 0.0 if math.isinf(dt) else 1.0 / dt
+
+
+def run_kernel(grid: Grid, props: GasProperties, controls: SimpleControls, inv_dt: float, fields: tuple,
+               slab, step_number: int):
+    """The kernel of controls.algorithm on one slab's local arrays `fields` (ux, uy, p, p_top, which
+    it overwrites, then ux_old, uy_old, eps, eps_old, K_x, K_y, Kvs_x, Kvs_y): the serial step and
+    the slab step both come here. Returns (StepReport, the MPI calls it made, the bytes they
+    brought); raises ValueError for bad input, GasDiverged for a field that is not finite (the
+    same on every rank)."""
+    stats = np.zeros(2, dtype=np.int64)
+    args = (*fields, props.density, props.viscosity, inv_dt, props.density * props.gravity,
+            props.inlet_velocity, grid.dx, grid.dy, grid.depth, grid.width)
+    solver = PRESSURE_SOLVERS.index(controls.pressure_solver)
+    if controls.algorithm == "piso":
+        history = np.zeros((controls.correctors + 1, 3))
+        it, status = piso_kernel(*args, controls.correctors, controls.momentum_sweeps, history, solver, slab,
+                                 stats)
+        last = controls.correctors
+    else:
+        history = np.zeros((controls.max_iter, 3))
+        it, status = simple_kernel(*args, controls.alpha_u, controls.alpha_p, controls.tol, controls.max_iter,
+                                   controls.momentum_sweeps, history, solver, slab, stats)
+        last, history = it - 1, history[:it]
+    if status == BAD_VOID_FRACTION:
+        raise ValueError("void fractions must lie in (0, 1]")
+    if status == BAD_DRAG:
+        raise ValueError("drag coefficients K must be >= 0")
+    if status == MPI_FAILED:
+        raise RuntimeError(f"an MPI call of gas step {step_number} failed")
+    if status == DIVERGED:
+        raise GasDiverged(f"gas fields not finite at iteration {it} of gas step {step_number}")
+    r_mass, r_x, r_y = history[last]
+    report = StepReport(status == CONVERGED, it, float(r_mass), float(r_x), float(r_y), controls.tol,
+                        [tuple(map(float, h)) for h in history])
+    return report, int(stats[MESSAGES]), 8 * int(stats[RECEIVED])
 
 
 def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_old=None,
@@ -498,54 +707,35 @@ def step(grid: Grid, state: GasState, dt: float, props: GasProperties, eps, eps_
 
     On return the state holds the new p, u_x, u_y, eps and eps_old, also when SIMPLE stopped at its
     cap (then report.converged is False, or GasNotConverged is raised if controls say so). A NaN or
-    infinite field raises GasDiverged and leaves the state unchanged.
+    infinite field raises GasDiverged and leaves the state unchanged. The kernels run on one slab
+    covering the grid (`halo.whole`: no MPI).
     """
     controls = controls or SimpleControls()
     nx, ny = grid.nx, grid.ny
     xshape, yshape = (ny, nx + 1), (ny + 1, nx)
     eps = _field(eps, (ny, nx), "eps").copy()
     eps_old = _field(state.eps if eps_old is None else eps_old, (ny, nx), "eps_old").copy()
-    if not (np.all(eps > 0) and np.all(eps <= 1) and np.all(eps_old > 0) and np.all(eps_old <= 1)):
-        raise ValueError("void fractions must lie in (0, 1]")
     kx, ky = _field(K_x, xshape, "K_x"), _field(K_y, yshape, "K_y")
     kvx, kvy = _field(Kvs_x, xshape, "Kvs_x"), _field(Kvs_y, yshape, "Kvs_y")
-    if np.any(kx < 0) or np.any(ky < 0):
-        raise ValueError("drag coefficients K must be >= 0")
-    if not dt > 0:
-        raise ValueError(f"gas time step must be positive, got {dt}")
-    if math.isinf(dt) and controls.algorithm == "piso":
-        raise ValueError("PISO is a time-stepping scheme: a steady solve (dt = inf) needs SIMPLE")
-
-    inv_dt = 0.0 if math.isinf(dt) else 1.0 / dt
+    inv_dt = check_time_step(dt, controls)
     ux, uy, p = state.ux.copy(), state.uy.copy(), state.p.copy()
-    args = (ux, uy, p, state.ux, state.uy, eps, eps_old, kx, ky, kvx, kvy, props.density, props.viscosity,
-            inv_dt, props.density * props.gravity, props.inlet_velocity, grid.dx, grid.dy, grid.depth,
-            grid.width)
-    solver = PRESSURE_SOLVERS.index(controls.pressure_solver)
-    if controls.algorithm == "piso":
-        history = np.zeros((controls.correctors + 1, 3))
-        it, converged, finite = piso_kernel(*args, controls.correctors, controls.momentum_sweeps, history,
-                                            solver)
-        r_mass, r_x, r_y = history[-1]
-    else:
-        history = np.zeros((controls.max_iter, 3))
-        it, converged, finite = simple_kernel(*args, controls.alpha_u, controls.alpha_p, controls.tol,
-                                              controls.max_iter, controls.momentum_sweeps, history, solver)
-        r_mass, r_x, r_y = history[it - 1]
-        history = history[:it]
-    if not finite:
-        raise GasDiverged(f"gas fields not finite at iteration {it} of gas step {state.steps + 1}")
-    report = StepReport(bool(converged), it, float(r_mass), float(r_x), float(r_y), controls.tol,
-                        [tuple(map(float, h)) for h in history])
-    state.p, state.ux, state.uy = p, ux, uy
-    state.eps, state.eps_old = eps, eps_old
-    state.time += 0.0 if math.isinf(dt) else dt
-    state.steps += 1
-    state.iterations += it
-    state.last_iterations = it
-    if not converged and controls.raise_on_failure:
-        raise GasNotConverged(report.message)
+    fields = (ux, uy, p, p[-1].copy(), state.ux, state.uy, eps, eps_old, kx, ky, kvx, kvy)
+    report, _, _ = run_kernel(grid, props, controls, inv_dt, fields, whole(ny), state.steps + 1)
+    advance(state, dt, report, controls, p=p, ux=ux, uy=uy, eps=eps, eps_old=eps_old)
     return report
+
+
+def advance(holder, dt: float, report: StepReport, controls: SimpleControls, **fields) -> None:
+    """The end of a gas step on a GasState (or a `parallel.gas_slabs.GasSlab`): its new fields and
+    counters; then GasNotConverged if the step stopped short of its tolerance and controls say so."""
+    for name, value in fields.items():
+        setattr(holder, name, value)
+    holder.time += 0.0 if math.isinf(dt) else dt
+    holder.steps += 1
+    holder.iterations += report.iterations
+    holder.last_iterations = report.iterations
+    if not report.converged and controls.raise_on_failure:
+        raise GasNotConverged(report.message)
 
 
 def pressure_drop(grid: Grid, state: GasState) -> float:

@@ -61,6 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
+from fluidsweep.gas.halo import Slab, whole
 from fluidsweep.gas.linear import PressureSolver, rb_half_sweep, residual_rows, row_order_sum
 from fluidsweep.gas.mg_slabs import SlabMultigrid
 from fluidsweep.gas.multigrid import row_sums
@@ -72,6 +73,8 @@ from fluidsweep.gas.solver import (
     StepReport,
     _field,
     add_pressure_force,
+    advance,
+    check_time_step,
     correction_factors,
     global_balance,
     mass_fluxes,
@@ -79,6 +82,7 @@ from fluidsweep.gas.solver import (
     neighbour_part_x,
     neighbour_part_y,
     outlet_velocity,
+    run_kernel,
     ux_coefficients,
     uy_coefficients,
 )
@@ -166,6 +170,14 @@ class SlabLayout:
         """Owned and halo faces of a whole-grid y-face field."""
         return np.array(field[self.off:self.off + self.m + 1], dtype=float)
 
+    def slab(self, comm) -> Slab:
+        """This rank's rows as the gas kernels' decomposition (`gas.halo.Slab`): with comm's native
+        MPI handles on K > 1 ranks, none (no MPI) on one."""
+        if self.size == 1:
+            return whole(self.ny)
+        return Slab(self.off, self.lo, self.n, self.bottom, self.top, comm.left, comm.right,
+                    np.array(self.bounds, dtype=np.int64), comm.native_handles())
+
 
 def _allgather_blocks(comm, send: np.ndarray, counts: list) -> list:
     """Every rank's float block (counts[r] values from rank r), in rank order, on every rank."""
@@ -201,6 +213,7 @@ class GasSlab:
         self.iterations, self.last_iterations = iterations, last_iterations
         self._p_top = _top_row(comm, L, self.p)
         self._bounds = row_bounds
+        self._slab = L.slab(comm)
         self._multigrid = None  # the split p' solve (`mg_slabs`), made at its first use
 
     @classmethod
@@ -255,10 +268,38 @@ class GasSlab:
         or PISO as controls.algorithm says. Every rank returns the same report; errors are raised on
         every rank."""
         controls = controls or SimpleControls()
+        if controls.pressure_solver == "banded" or self.comm.size == 1:
+            return self._compiled_step(dt, props, eps, eps_old, K_x, K_y, Kvs_x, Kvs_y, controls)
         s = self._begin(dt, props, eps, eps_old, K_x, K_y, Kvs_x, Kvs_y)
         take = self._piso if controls.algorithm == "piso" else self._simple
         converged, history = take(s, controls)
         return self._finish(s, dt, controls, converged, history)
+
+    def _compiled_step(self, dt, props, eps, eps_old, K_x, K_y, Kvs_x, Kvs_y, controls) -> StepReport:
+        """`solver.run_kernel` on this rank's local arrays: the inputs' owned rows placed in them (the
+        kernel refreshes their halos), the new fields and counters kept."""
+        grid, L = self.grid, self.layout
+        nx, m, n, nf = grid.nx, L.m, L.n, L.n + L.top
+        rows, faces = L.rows, L.faces
+        eps_l = np.zeros((m, nx))
+        eps_l[rows] = _field(eps, (n, nx), "eps")
+        if eps_old is None:
+            eps_old_l = self.eps.copy()
+        else:
+            eps_old_l = np.zeros((m, nx))
+            eps_old_l[rows] = _field(eps_old, (n, nx), "eps_old")
+        kx, kvx = np.zeros((m, nx + 1)), np.zeros((m, nx + 1))
+        ky, kvy = np.zeros((m + 1, nx)), np.zeros((m + 1, nx))
+        kx[rows], kvx[rows] = _field(K_x, (n, nx + 1), "K_x"), _field(Kvs_x, (n, nx + 1), "Kvs_x")
+        ky[faces], kvy[faces] = _field(K_y, (nf, nx), "K_y"), _field(Kvs_y, (nf, nx), "Kvs_y")
+        inv_dt = check_time_step(dt, controls)
+        ux, uy, p, p_top = self.ux.copy(), self.uy.copy(), self.p.copy(), self._p_top.copy()
+        fields = (ux, uy, p, p_top, self.ux, self.uy, eps_l, eps_old_l, kx, ky, kvx, kvy)
+        report, _, received = run_kernel(grid, props, controls, inv_dt, fields, self._slab, self.steps + 1)
+        if self.comm.size > 1:
+            self.comm.tally("gas solve", received)
+        advance(self, dt, report, controls, p=p, ux=ux, uy=uy, _p_top=p_top, eps=eps_l, eps_old=eps_old_l)
+        return report
 
     def _begin(self, dt, props, eps, eps_old, K_x, K_y, Kvs_x, Kvs_y) -> _Step:
         """The start of either step: the inputs checked and given their halos, one gather of the

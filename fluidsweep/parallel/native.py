@@ -1,8 +1,11 @@
-"""MPI from compiled code: the calls the K-rank step makes every step, callable inside numba kernels.
+"""MPI from compiled code: the calls the K-rank steps make every step, callable inside njit kernels.
 
-`sendrecv` (MPI_Sendrecv: the ghost refresh) and `allreduce_max` (MPI_Allreduce with MPI_MAX: the
-step's checks) are declared to numba by symbol name over the MPI library that mpi4py loaded, so a
-kernel that calls them is linked like one that calls libm, and caches like any other. `load(comm)`
+`sendrecv` (MPI_Sendrecv: the ghost refresh, the gas's halo refresh), `allreduce_max`
+(MPI_Allreduce with MPI_MAX: the step's checks) and `allgatherv` (MPI_Allgatherv of doubles: the
+gas step's gathers of per-row sums and of the p' system) are declared to numba by symbol name over
+the MPI library that mpi4py loaded, so a kernel that calls them is linked like one that calls libm,
+and caches like any other. They also implement the gas kernels' message calls (`gas.halo`) for a
+slab whose `mpi` is a handle array, so that the one gas step of `gas.solver` runs on K ranks. `load(comm)`
 makes the library's symbols visible to numba's linker and returns the run-time handles of the
 communicator, MPI_DOUBLE and MPI_MAX as an array: MPICH's handles are 32-bit integers, Open MPI's
 pointers, and the array's dtype (int32 or int64) selects the matching declarations when the
@@ -19,6 +22,8 @@ import re
 import numpy as np
 from numba import types
 from numba.extending import overload
+
+from fluidsweep.gas import halo
 
 COMM, DOUBLE, MAX = 0, 1, 2  # rows of the handle array
 TAG = 17  # the ghost refresh's messages
@@ -63,12 +68,15 @@ def load(comm) -> np.ndarray:
 
 
 def _declare(handle):
-    """MPI_Allreduce and MPI_Sendrecv with handles of numba type `handle` (pointers as intp)."""
+    """MPI_Allreduce, MPI_Sendrecv and MPI_Allgatherv with handles of numba type `handle` (pointers
+    as intp)."""
     i32, ptr = types.int32, types.intp
     allreduce = types.ExternalFunction("MPI_Allreduce", i32(ptr, ptr, i32, handle, handle, handle))
     sendrecv = types.ExternalFunction(
         "MPI_Sendrecv", i32(ptr, i32, handle, i32, i32, ptr, i32, handle, i32, i32, handle, ptr))
-    return allreduce, sendrecv
+    allgatherv = types.ExternalFunction(
+        "MPI_Allgatherv", i32(ptr, i32, handle, ptr, ptr, ptr, handle, handle))
+    return allreduce, sendrecv, allgatherv
 
 
 _DECLARED = {types.int32: _declare(types.int32), types.int64: _declare(types.int64)}
@@ -86,9 +94,15 @@ def allreduce_max(handles, send, out):
     raise TypeError("native.allreduce_max is callable only from numba-compiled code")
 
 
+def allgatherv(handles, send, recv, counts, displs):
+    """recv[displs[r]:displs[r] + counts[r]] = the float array `send` of rank r, on every rank
+    (counts, displs: int32 arrays); returns MPI's error code. Only callable from compiled code."""
+    raise TypeError("native.allgatherv is callable only from numba-compiled code")
+
+
 @overload(sendrecv)
 def _sendrecv(handles, send, dest, recv, source):
-    _, mpi_sendrecv = _DECLARED[handles.dtype]
+    _, mpi_sendrecv, _ = _DECLARED[handles.dtype]
 
     def impl(handles, send, dest, recv, source):
         status = np.empty(STATUS_WORDS, np.int64)
@@ -100,9 +114,37 @@ def _sendrecv(handles, send, dest, recv, source):
 
 @overload(allreduce_max)
 def _allreduce_max(handles, send, out):
-    mpi_allreduce, _ = _DECLARED[handles.dtype]
+    mpi_allreduce, _, _ = _DECLARED[handles.dtype]
 
     def impl(handles, send, out):
         return mpi_allreduce(send.ctypes.data, out.ctypes.data, send.size, handles[DOUBLE],
                              handles[MAX], handles[COMM])
     return impl
+
+
+@overload(allgatherv)
+def _allgatherv(handles, send, recv, counts, displs):
+    _, _, mpi_allgatherv = _DECLARED[handles.dtype]
+
+    def impl(handles, send, recv, counts, displs):
+        return mpi_allgatherv(send.ctypes.data, send.size, handles[DOUBLE], recv.ctypes.data,
+                              counts.ctypes.data, displs.ctypes.data, handles[DOUBLE], handles[COMM])
+    return impl
+
+
+def _handles(mpi) -> bool:
+    """A slab's `mpi` is a handle array of `load` (not None: one rank)."""
+    return isinstance(mpi, types.Array) and mpi.dtype in _DECLARED
+
+
+@overload(halo.sendrecv)
+def _halo_sendrecv(mpi, send, dest, recv, source):
+    if _handles(mpi):
+        return lambda mpi, send, dest, recv, source: sendrecv(mpi, send, dest, recv, source)
+
+
+@overload(halo.allgatherv)
+def _halo_allgatherv(mpi, send, recv, counts, displs):
+    if _handles(mpi):
+        return lambda mpi, send, recv, counts, displs: allgatherv(mpi, send, recv, counts, displs)
+
