@@ -133,7 +133,7 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
         sim = ParallelSimulation(scene, state, gas, comm)
     else:
         sim = Simulation(scene, state, gas)
-    gas_seconds = [0.0, 0.0]  # in gas steps; in their global pressure solves (repeated on every rank)
+    gas_seconds = [0.0, 0.0]  # in gas steps; in their p' solves (inside the compiled step: its clock)
     if sim.gas is not None:
         plain_step = sim.gas_step
 
@@ -141,19 +141,10 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
             t = time.perf_counter()
             plain_step()
             gas_seconds[0] += time.perf_counter() - t
+            report = sim.gas.last_report
+            gas_seconds[1] += report.solve_seconds if report is not None else 0.0
 
         sim.gas_step = timed_step
-        from fluidsweep.gas.linear import PressureSolver
-
-        plain_solve = PressureSolver.solve
-
-        def timed_solve(*args):
-            t = time.perf_counter()
-            out = plain_solve(*args)
-            gas_seconds[1] += time.perf_counter() - t
-            return out
-
-        PressureSolver.solve = timed_solve
     sim.advance(warmup)
     gas_seconds[:] = [0.0, 0.0]
     comm.received.clear()
@@ -380,7 +371,7 @@ def coupled_main(args, out: Path) -> list[str]:
     d2 = statistics.median(t - g for t, g in zip(times[2], gas[2], strict=True))
     strong = [{"ranks": k, "ms_per_step": 1e3 * t, "spread_ms": 1e3 * (max(times[k]) - min(times[k])),
                "gas_ms_per_step": 1e3 * statistics.median(gas[k]),
-               "p'_solve_ms_per_step": 1e3 * statistics.median(solve[k]) if k > 1 else math.nan,
+               "p'_solve_ms_per_step": 1e3 * statistics.median(solve[k]),
                "speedup": t1 / t,
                "efficiency": t1 / (k * t), "particle_part_ms": 1e3 * d,
                "particle_part_efficiency": d1 / (k * d)}
@@ -404,9 +395,9 @@ def coupled_main(args, out: Path) -> list[str]:
     from fluidsweep.scene import Scene
 
     scene = Scene.from_toml(bed / "scene.toml")
-    # One rank solves p' inside the compiled gas step, out of the timer's reach; on two ranks every
-    # rank solves the whole gathered system, so its time there is the serial solve's.
-    s1 = statistics.median(solve[2])
+    # The compiled gas step times its p' solves (StepReport.solve_seconds); with the banded solve
+    # every rank of two solves the whole gathered system, the serial solve.
+    s1 = statistics.median(solve[1])
     model = {kind: last[f"{kind} B/step (max)"] for kind in KINDS} | {
         "n": n, "ranks_measured": last["ranks"], "particle_s": d1, "gas_slab_s": t1 - d1 - s1,
         "solve_s": s1, "substeps": scene["numerics"]["gas_substeps"],

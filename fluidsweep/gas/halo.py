@@ -7,14 +7,16 @@ below where a neighbour is (lo = 1) and one above, one halo y face below and two
 step passes `whole(ny)`: one slab covering the grid, no halo rows and no MPI handles (mpi = None),
 so every halo refresh is skipped and every gather copies the rank's own block: no MPI call is made
 and mpi4py is never imported. On K ranks `parallel.gas_slabs` passes its layout with the handles of
-`parallel.native.load`, for which `parallel.native` implements the two message calls below
-(MPI_Sendrecv, MPI_Allgatherv). Numba picks the implementation by the
-type of `mpi` when it compiles a kernel, so the serial and the K-rank steps are one source.
+`parallel.native.load`, for which `parallel.native` implements the three message calls below
+(MPI_Sendrecv, MPI_Allgatherv, MPI_Bcast). Numba picks the implementation by the type of `mpi` when
+it compiles a kernel, so the serial and the K-rank steps are one source.
 
-Messages a kernel makes, counted in `stats` (calls, doubles received): `refresh` sends the owned
-rows next to each neighbour to it (two MPI_Sendrecv); `gather_rows` is one MPI_Allgatherv that
+Messages a kernel makes, counted in `stats` (calls, doubles received; and the time its p' solves
+take, from the C library's monotonic clock, `now_ns`): `refresh` sends the owned rows next to each
+neighbour to it (two MPI_Sendrecv); `gather_rows` is one MPI_Allgatherv that
 gives every rank every rank's block, in row order, so that a global sum of per-row partial sums
-taken over the gathered rows has the serial bits (`linear.row_order_sum`).
+taken over the gathered rows has the serial bits (`linear.row_order_sum`); `any_rank` is one such
+gather of a flag. The split multigrid (`mg_slabs`) broadcasts the top row of p' with `bcast`.
 """
 
 from __future__ import annotations
@@ -25,7 +27,9 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-MESSAGES, RECEIVED = 0, 1  # entries of a kernel's stats array
+MESSAGES, RECEIVED, SOLVE_NS = 0, 1, 2  # a kernel's stats: MPI calls, doubles received, ns in p' solves
+CLOCK_MONOTONIC = 1  # Linux's clock id
+_clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.intp))
 
 
 class Slab(NamedTuple):
@@ -47,7 +51,7 @@ def whole(ny: int) -> Slab:
     return Slab(0, 0, ny, True, True, -1, -1, np.array([0, ny], dtype=np.int64), None)
 
 
-# --- the two message calls: stubs, and their one-rank implementations (mpi None) ---------------
+# --- the three message calls: stubs, and their one-rank implementations (mpi None) ---------------
 
 def sendrecv(mpi, send, dest, recv, source):
     """Send the float array `send` to rank `dest`, receive `recv` from rank `source`; returns MPI's
@@ -59,6 +63,12 @@ def allgatherv(mpi, send, recv, counts, displs):
     """recv[displs[r]:displs[r] + counts[r]] = rank r's `send`, on every rank; returns MPI's error
     code. Compiled code only; one rank: recv starts with send."""
     raise TypeError("halo.allgatherv is callable only from numba-compiled code")
+
+
+def bcast(mpi, buf, root):
+    """The float array `buf` of rank `root` into `buf` on every rank; returns MPI's error code.
+    Compiled code only; one rank: buf is left as it is."""
+    raise TypeError("halo.bcast is callable only from numba-compiled code")
 
 
 @overload(sendrecv)
@@ -76,7 +86,21 @@ def _allgatherv_one_rank(mpi, send, recv, counts, displs):
         return impl
 
 
+@overload(bcast)
+def _bcast_one_rank(mpi, buf, root):
+    if isinstance(mpi, types.NoneType):
+        return lambda mpi, buf, root: 0
+
+
 # --- what the kernels call -----------------------------------------------------------------------
+
+@njit(cache=True)
+def now_ns():
+    """The monotonic clock (clock_gettime), in nanoseconds: timing from compiled code."""
+    ts = np.zeros(2, dtype=np.int64)  # struct timespec: seconds, nanoseconds
+    _clock_gettime(CLOCK_MONOTONIC, ts.ctypes.data)
+    return ts[0] * 1_000_000_000 + ts[1]
+
 
 @njit(cache=True)
 def unknown_rows(slab):
@@ -183,3 +207,12 @@ def gather_rows(slab, head, cells, faces, stats):
         _take_halo_rows(whole_faces, recv, k, a, b + (r == k_ranks - 1))
     return heads, whole_cells, whole_faces, err
 
+
+
+@njit(cache=True)
+def any_rank(slab, flag, stats):
+    """Whether `flag` is set on some rank (one gather of a flag per rank)."""
+    nf = slab.n + int(slab.top)
+    heads, _, _, err = gather_rows(slab, np.array([1.0 if flag else 0.0]), np.empty((slab.n, 0)),
+                                   np.empty((nf, 0)), stats)
+    return np.any(heads[:, 0] > 0.0), err

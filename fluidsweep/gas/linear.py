@@ -6,7 +6,7 @@
 - Pressure correction (eq 3-30): a global solve, banded Cholesky in numba (about nx^3 ny / 2
   multiply-adds, linear in the height of the column, where Gauss-Seidel needs O(ny^2) sweeps; no
   BLAS threads, which oversubscribe a shared machine badly), its factor reused by preconditioned
-  conjugate gradients for the later SIMPLE iterations of a gas step (`PressureSolver`). Its answer
+  conjugate gradients for the later SIMPLE iterations of a gas step (`pressure_solve`). Its answer
   is independent of any decomposition; on several ranks the face coefficients and b' are gathered
   for it. The
   p' system has only Neumann boundaries (every boundary velocity is prescribed), so it is singular
@@ -238,20 +238,3 @@ def pressure_solve(c_x, c_y, rhs, factor):
         p[k // nx, k % nx] = x[k]
     return p, factor, its, factorised
 
-
-class PressureSolver:
-    """The p' solves of one gas step from Python (`pressure_solve`, its factor kept between calls),
-    for the slab step of `parallel.gas_slabs`; the serial step keeps its factor inside
-    `solver.simple_kernel`."""
-
-    def __init__(self, nx: int = 1):
-        self.factor = np.zeros((0, nx + 1))
-        self.factorisations = 0
-        self.cg_iterations = 0
-
-    def solve(self, c_x, c_y, rhs):
-        """p' (ny, nx) for the face coefficients c_x, c_y and b' = rhs (ny, nx); p' = 0 in the last cell."""
-        p, self.factor, its, factorised = pressure_solve(c_x, c_y, np.ascontiguousarray(rhs), self.factor)
-        self.cg_iterations += its
-        self.factorisations += factorised
-        return p

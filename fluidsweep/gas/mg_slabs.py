@@ -1,32 +1,35 @@
 """The p' solve of `multigrid` (CG preconditioned with the y-semi-coarsening V-cycle, constant
-prolongation) on row slabs, the serial `multigrid.mg_solve`'s bits on any number of ranks.
+prolongation) on row slabs, compiled with its messages (`halo`): the serial `multigrid.mg_solve`'s
+bits on any number of ranks. The gas kernels call it for `SimpleControls.pressure_solver` =
+"multigrid" on every decomposition, one slab covering the grid included.
 
 Rank r owns rows [B_l[r], B_l[r + 1]) of level l, B_0 the gas slab's row bounds and
 B_{l+1} = ceil(B_l / 2) (coarse row J is fine rows 2J, 2J + 1, owned where 2J is), with one halo
 row (and y face) on each side where a neighbour exists: the frame of `gas_slabs.SlabLayout` on the
-fine level. The levels on which every rank owns at least MIN_ROWS rows are split; the first level
-below (D) is gathered whole onto every rank, which runs the serial V-cycle from there down
-(`multigrid.v_cycle` on `multigrid.hierarchy` of the gathered level, with its rows' heights and
-centres), so the bottom of the cycle costs one gather of n_D x nx values. Every split operation is
-the serial row operation on the rank's own rows, with the halo refreshes listed in the docstring of
-`multigrid` (one after each smoothing colour, one of the residual before restriction, one of the
-coefficients per level at set-up). Global sums are per-row partial sums gathered (ny values) and
+fine level. The levels on which every rank owns at least MIN_ROWS rows are split (D of them; D = 0
+when the grid has a single level); level D is gathered whole onto every rank, which runs the serial
+V-cycle from there down (`multigrid.v_cycle` on `multigrid.hierarchy` of the gathered level, with
+its rows' heights and centres), so the bottom of the cycle costs one gather of n_D x nx values.
+Every split operation is the serial row operation on the rank's own rows, with the halo refreshes
+listed in the docstring of `multigrid` (one after each smoothing colour, one of the residual before
+restriction, one of the coefficients per level at set-up; a level's y-face coefficients take the
+gas's face halos, `halo.refresh`). Global sums are per-row partial sums gathered (ny values) and
 added in row order (`multigrid.sum_rows`), as the serial solve adds them. The CG update of d also
 runs on the halo rows, whose z and d are current, so A d needs no refresh; the prolongation also
-corrects the halo rows (from the coarse halo), so the first post-smoothing colour needs none.
+corrects the halo rows (from the coarse halo).
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.typed import List
 
 from fluidsweep.gas import multigrid as mg
+from fluidsweep.gas.halo import Slab, bcast, gather_rows, refresh
 
 MIN_ROWS = 2  # a level is split over the ranks while each owns at least this many rows
+FIELD = types.float64[:, ::1]  # a level's arrays, in the typed lists of the hierarchy
 
 
 @njit(cache=True, error_model="numpy")
@@ -52,225 +55,223 @@ def prolong_constant(xc, x, j0, j1, fo, co):
             x[f - fo, i] += xc[f // 2 - co, i]
 
 
-@dataclass(frozen=True)
-class Frame:
-    """One level's rows on one rank: owned [a, b) of n_rows, a halo row each side where a
-    neighbour is."""
-
-    a: int
-    b: int
-    n_rows: int
-
-    @property
-    def lo(self) -> int:
-        return int(self.a > 0)
-
-    @property
-    def n(self) -> int:
-        return self.b - self.a
-
-    @property
-    def m(self) -> int:
-        return self.n + self.lo + int(self.b < self.n_rows)
-
-    @property
-    def off(self) -> int:
-        return self.a - self.lo
-
-    @property
-    def own(self) -> slice:
-        return slice(self.lo, self.lo + self.n)
+@njit(cache=True, error_model="numpy")
+def level_slab(slab, bounds, n_rows):
+    """This rank's frame of a level with row bounds `bounds` (K + 1,) and n_rows rows, as a
+    `halo.Slab` (neighbours and handles those of the fine slab)."""
+    k_ranks = bounds.shape[0] - 1
+    r = 0
+    while r < k_ranks - 1 and slab.bounds[r + 1] <= slab.off + slab.lo:
+        r += 1
+    a, b = bounds[r], bounds[r + 1]
+    lo = 1 if a > 0 else 0
+    return Slab(a - lo, lo, b - a, a == 0, b == n_rows, slab.left, slab.right, bounds.copy(), slab.mpi)
 
 
-class SlabMultigrid:
-    """`multigrid.mg_setup` (`setup`) and `multigrid.mg_solve` (`solve`) done collectively by the
-    ranks of `comm`, each with the rows of `bounds` (the gas slabs' row bounds) it owns."""
+@njit(cache=True, error_model="numpy")
+def local_rows(s):
+    """Rows of a level's local frame: owned, and a halo row each side where a neighbour is."""
+    return s.n + s.lo + (0 if s.top else 1)
 
-    def __init__(self, comm, bounds, ny: int, nx: int, coarse_rows: int = 2):
-        self.comm, self.nx, self.ny = comm, nx, ny
-        self.nyl, self.roff, self.height, self.centre = mg.level_geometry(ny, coarse_rows)
-        levels = [np.asarray(bounds, dtype=np.int64)]
-        for _ in range(len(self.nyl) - 1):
-            levels.append((levels[-1] + 1) // 2)
-        self.bounds = levels
-        split = 0
-        while split < len(self.nyl) - 1 and np.diff(levels[split]).min() >= MIN_ROWS:
-            split += 1
-        if split == 0:
-            raise ValueError(f"the slab multigrid needs at least {MIN_ROWS} rows per rank")
-        self.split = split  # levels 0 .. split - 1 are split, level `split` is gathered
-        r = comm.rank
-        self.frames = [Frame(int(b[r]), int(b[r + 1]), int(n))
-                       for b, n in zip(levels, self.nyl, strict=False)]
-        self.partial = np.empty(ny)
-        self.iterations = 0
 
-    # -- communication ---------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy")
+def slab_setup(slab, c_x, c_y, stats, coarse_rows=2):
+    """`multigrid.mg_setup` (HARMONIC coarse c_y, CONSTANT transfer) on the slab's rows, from the
+    owned rows of the gas slab's local c_x (m, nx + 1) and owned y faces of c_y (m + 1, nx) (zero on
+    the boundary faces; the halos are refreshed here). Returns the hierarchy for `slab_solve` and
+    MPI's error code."""
+    nx = c_y.shape[1]
+    ny = slab.bounds[-1]
+    nyl, roff, height, centre = mg.level_geometry(ny, coarse_rows)
+    nlev = nyl.shape[0]
+    k_ranks = slab.bounds.shape[0] - 1
+    bounds = np.empty((nlev, k_ranks + 1), dtype=np.int64)
+    bounds[0] = slab.bounds
+    for level in range(1, nlev):
+        for r in range(k_ranks + 1):
+            bounds[level, r] = (bounds[level - 1, r] + 1) // 2
+    split = 0
+    while split < nlev - 1 and np.min(bounds[split, 1:] - bounds[split, :-1]) >= MIN_ROWS:
+        split += 1
+    slabs = List()
+    for level in range(split + 1):
+        slabs.append(level_slab(slab, bounds[level], nyl[level]))
+    F = slabs[0]
+    m = local_rows(F)
+    cx, cy = np.zeros((m, nx + 1)), np.zeros((m + 1, nx))
+    cx[F.lo:F.lo + F.n] = c_x[F.lo:F.lo + F.n]
+    cy[F.lo:F.lo + F.n + int(F.top)] = c_y[F.lo:F.lo + F.n + int(F.top)]
+    none = np.empty((0, nx))
+    err = refresh(F, cx, none, cy, none, stats)
+    fine_cx, fine_cy = cx, cy
+    cxs, cys = List.empty_list(FIELD), List.empty_list(FIELD)
+    cps, invs = List.empty_list(FIELD), List.empty_list(FIELD)
+    for level in range(split):
+        F, C = slabs[level], slabs[level + 1]
+        m, mc = local_rows(F), local_rows(C)
+        cp, inv = np.zeros((m, nx)), np.zeros((m, nx))
+        mg.line_factors(cx, cy, cp, inv, F.lo, F.lo + F.n)
+        cxs.append(cx)
+        cys.append(cy)
+        cps.append(cp)
+        invs.append(inv)
+        cx_c, cy_c = np.zeros((mc, nx + 1)), np.zeros((mc + 1, nx))
+        f0, c0 = roff[level], roff[level + 1]
+        cen_f, cen_c = centre[f0:f0 + nyl[level]], centre[c0:c0 + nyl[level + 1]]
+        ca, cb = C.off + C.lo, C.off + C.lo + C.n
+        for J in range(ca, cb):
+            mg.coarse_cx_row(cx, cx_c, J - C.off, 2 * J - F.off)
+            if J > 0:
+                mg.coarse_cy_row(cy, cy_c, J - C.off, J, nyl[level], F.off, cen_f, cen_c, mg.HARMONIC)
+        if level + 1 < split:
+            err |= refresh(C, cx_c, none, cy_c, none, stats)
+        cx, cy = cx_c, cy_c
+    C = slabs[split]
+    _, cx_d, cy_d, e = gather_rows(C, np.empty(0), cx[C.lo:C.lo + C.n].copy(),
+                                   cy[C.lo:C.lo + C.n + int(C.top)].copy(), stats)
+    r0 = roff[split]
+    bottom = mg.hierarchy(cx_d, cy_d, nyl[split:].copy(), roff[split:] - r0, height[r0:].copy(),
+                          centre[r0:].copy(), mg.HARMONIC, mg.CONSTANT)
+    xs, bs, rs = List.empty_list(FIELD), List.empty_list(FIELD), List.empty_list(FIELD)
+    for level in range(split):
+        m = local_rows(slabs[level])
+        xs.append(np.zeros((m, nx)))
+        bs.append(np.zeros((m, nx)))
+        rs.append(np.zeros((m, nx)))
+    rows = roff[nlev] - r0
+    work = (np.empty((rows, nx)), np.empty((rows, nx)), np.empty((rows, nx)), np.empty(max(rows, 1)))
+    return (slabs, cxs, cys, cps, invs, bottom, xs, bs, rs, work, fine_cx, fine_cy), err | e
 
-    def _halo(self, frame: Frame, *arrays) -> None:
-        """The halo rows of `arrays` (rows along axis 0 in `frame`) from the neighbours' owned ones."""
-        if self.comm.size == 1:
-            return
-        first, last = frame.lo, frame.lo + frame.n - 1
-        to_left = np.concatenate([a[first].ravel() for a in arrays])
-        to_right = np.concatenate([a[last].ravel() for a in arrays])
-        from_left, from_right = np.empty(to_right.size), np.empty(to_left.size)
-        self.comm.shift(to_left, to_right, from_left, from_right, kind="gas solve")
-        for received, row, present in ((from_left, 0, frame.lo), (from_right, frame.lo + frame.n,
-                                                                   frame.m > frame.lo + frame.n)):
-            if present:
-                k = 0
-                for a in arrays:
-                    a[row] = received[k:k + a.shape[1]]
-                    k += a.shape[1]
 
-    def _gather(self, level: int, own: np.ndarray, extra: int = 0) -> np.ndarray:
-        """The whole level from every rank's owned rows of `own` (rows along axis 0); the top rank
-        adds `extra` rows (a face array's top face)."""
-        width, b = own.shape[1], self.bounds[level]
-        if self.comm.size == 1:
-            return np.array(own, dtype=float)
-        counts = [(int(b[r + 1] - b[r]) + (extra if r == self.comm.size - 1 else 0)) * width
-                  for r in range(self.comm.size)]
-        return self.comm.allgatherv(own.ravel(), counts, kind="gas solve").reshape(-1, width)
+@njit(cache=True, error_model="numpy")
+def _smooth(h, level, first, nu, stats):
+    """nu zebra sweeps of level `level`, colours `first` then 1 - first, a halo refresh after each."""
+    slabs, cxs, cys, cps, invs, _, xs, bs, _, _, _, _ = h
+    F, x = slabs[level], xs[level]
+    none = np.empty((0, x.shape[1]))
+    err = 0
+    for _ in range(nu):
+        for colour in (first, 1 - first):
+            mg.smooth_colour(cxs[level], cys[level], cps[level], invs[level], x, bs[level],
+                             (colour + F.off) & 1, F.lo, F.lo + F.n)
+            err |= refresh(F, x, none, none, none, stats)
+    return err
 
-    def _sum(self, partial_own: np.ndarray) -> float:
-        """The total of the per-row partial sums of every rank's owned fine rows, in row order."""
-        whole = self._gather(0, partial_own.reshape(-1, 1)).ravel()
-        return float(mg.sum_rows(whole))
 
-    def _dot(self, a: np.ndarray, b: np.ndarray) -> float:
-        F = self.frames[0]
-        mg.row_partials(a, b, self.partial, F.lo, F.lo + F.n)
-        return self._sum(self.partial[F.lo:F.lo + F.n])
+@njit(cache=True, error_model="numpy")
+def v_cycle(h, r, z, nu1, nu2, stats):
+    """z = `multigrid.v_cycle` of r (fine frame arrays; z's halo rows current on return); returns
+    MPI's error code."""
+    slabs, cxs, cys, _, _, bottom, xs, bs, rs, work, _, _ = h
+    split = len(cxs)
+    nx = r.shape[1]
+    none = np.empty((0, nx))
+    err = 0
+    C = slabs[0]
+    own = r[C.lo:C.lo + C.n].copy()  # the fine rows themselves where no level is split
+    if split > 0:
+        bs[0][:] = r
+    for level in range(split):
+        F, C = slabs[level], slabs[level + 1]
+        xs[level][:] = 0.0
+        err |= _smooth(h, level, 0, nu1, stats)
+        mg.residual_rows(cxs[level], cys[level], xs[level], bs[level], rs[level], F.lo, F.lo + F.n)
+        err |= refresh(F, rs[level], none, none, none, stats)
+        ca, cb = C.off + C.lo, C.off + C.lo + C.n
+        if level + 1 < split:
+            restrict_constant(rs[level], bs[level + 1], ca, cb, F.bounds[-1], F.off, C.off)
+        else:
+            own = np.empty((C.n, nx))
+            restrict_constant(rs[level], own, ca, cb, F.bounds[-1], F.off, ca)
+    _, b_d, _, e = gather_rows(C, np.empty(0), own, np.empty((C.n + int(C.top), 0)), stats)
+    X, B, R, partial = work
+    z_d = np.empty(b_d.shape)
+    mg.v_cycle(bottom, b_d, z_d, X, B, R, partial, nu1, nu2)
+    if split == 0:
+        z[:] = z_d[C.off:C.off + z.shape[0]]
+        return err | e
+    coarse, co = z_d, 0
+    for level in range(split - 1, -1, -1):
+        F = slabs[level]
+        prolong_constant(coarse, xs[level], F.off, F.off + local_rows(F), F.off, co)  # halos too
+        err |= _smooth(h, level, 1, nu2, stats)
+        coarse, co = xs[level], F.off
+    z[:] = xs[0]
+    return err | e
 
-    def _mean(self, a: np.ndarray) -> float:
-        F = self.frames[0]
-        mg.row_sums(a, self.partial, F.lo, F.lo + F.n)
-        return self._sum(self.partial[F.lo:F.lo + F.n]) / (self.ny * self.nx)
 
-    # -- set-up ----------------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy")
+def _total(F, partial, stats):
+    """The sum over the whole grid of the owned rows' partial sums, in row order: (sum, error)."""
+    n = F.n
+    _, whole, _, err = gather_rows(F, np.empty(0), partial[F.lo:F.lo + n].copy().reshape(n, 1),
+                                   np.empty((n + int(F.top), 0)), stats)
+    return mg.sum_rows(whole[:, 0].copy()), err
 
-    def setup(self, c_x_own: np.ndarray, c_y_own: np.ndarray) -> None:
-        """The hierarchy from the owned rows of c_x (n, nx + 1) and the owned y faces of c_y (n, or
-        n + 1 on the top rank, by nx), zero on the boundary faces."""
-        nx, F = self.nx, self.frames[0]
-        cx, cy = np.zeros((F.m, nx + 1)), np.zeros((F.m + 1, nx))
-        cx[F.own] = c_x_own
-        cy[F.lo:F.lo + len(c_y_own)] = c_y_own
-        self._halo(F, cx, cy)
-        self.cx, self.cy, self.cp, self.inv = [], [], [], []
-        for level in range(self.split):
-            F = self.frames[level]
-            cp, inv = np.zeros((F.m, nx)), np.zeros((F.m, nx))
-            mg.line_factors(cx, cy, cp, inv, F.lo, F.lo + F.n)
-            self.cx.append(cx)
-            self.cy.append(cy)
-            self.cp.append(cp)
-            self.inv.append(inv)
-            C = self.frames[level + 1]
-            cx_c, cy_c = np.zeros((C.m, nx + 1)), np.zeros((C.m + 1, nx))
-            f0, c0 = self.roff[level], self.roff[level + 1]
-            cen_f, cen_c = self.centre[f0:f0 + self.nyl[level]], self.centre[c0:c0 + self.nyl[level + 1]]
-            for J in range(C.a, C.b):
-                mg.coarse_cx_row(cx, cx_c, J - C.off, 2 * J - F.off)
-                if J > 0:
-                    mg.coarse_cy_row(cy, cy_c, J - C.off, J, int(self.nyl[level]), F.off, cen_f, cen_c,
-                                     mg.HARMONIC)
-            if level + 1 < self.split:
-                self._halo(C, cx_c, cy_c)
-            cx, cy = cx_c, cy_c
-        D, C = self.split, self.frames[self.split]
-        top = int(C.b == C.n_rows)
-        cx_d = self._gather(D, cx[C.own])
-        cy_d = self._gather(D, cy[C.lo:C.lo + C.n + top], extra=1)
-        r0 = self.roff[D]
-        self.bottom = mg.hierarchy(cx_d, cy_d, self.nyl[D:].copy(), self.roff[D:] - r0,
-                                   self.height[r0:].copy(), self.centre[r0:].copy(), mg.HARMONIC,
-                                   mg.CONSTANT)
-        rows = int(self.roff[-1] - r0)
-        self.work = (np.empty((rows, nx)), np.empty((rows, nx)), np.empty((rows, nx)),
-                     np.empty(max(rows, 1)))
-        self.x = [np.zeros((f.m, nx)) for f in self.frames[:self.split]]
-        self.b = [np.zeros((f.m, nx)) for f in self.frames[:self.split]]
-        self.res = [np.zeros((f.m, nx)) for f in self.frames[:self.split]]
 
-    # -- V-cycle and CG --------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy")
+def _dot(F, a, b, partial, stats):
+    """(a, b) over the owned rows of the fine frame F, in row order: (dot, error)."""
+    mg.row_partials(a, b, partial, F.lo, F.lo + F.n)
+    return _total(F, partial, stats)
 
-    def _smooth(self, level: int, colours, nu: int) -> None:
-        F = self.frames[level]
-        x = self.x[level]
-        for _ in range(nu):
-            for colour in colours:
-                mg.smooth_colour(self.cx[level], self.cy[level], self.cp[level], self.inv[level], x,
-                                 self.b[level], (colour + F.off) & 1, F.lo, F.lo + F.n)
-                self._halo(F, x)
 
-    def v_cycle(self, r: np.ndarray, z: np.ndarray, nu1: int = 1, nu2: int = 1) -> None:
-        """z = `multigrid.v_cycle` of r (fine frame arrays; z's halo rows current on return)."""
-        D, nx = self.split, self.nx
-        self.b[0][:] = r
-        for level in range(D):
-            F, C = self.frames[level], self.frames[level + 1]
-            self.x[level][:] = 0.0
-            self._smooth(level, (0, 1), nu1)
-            mg.residual_rows(self.cx[level], self.cy[level], self.x[level], self.b[level], self.res[level],
-                             F.lo, F.lo + F.n)
-            self._halo(F, self.res[level])
-            if level + 1 < D:
-                restrict_constant(self.res[level], self.b[level + 1], C.a, C.b, F.n_rows, F.off, C.off)
-            else:
-                own = np.empty((C.n, nx))
-                restrict_constant(self.res[level], own, C.a, C.b, F.n_rows, F.off, C.a)
-                b_d = self._gather(D, own)
-        z_d = np.empty((C.n_rows, nx))
-        X, B, Rs, partial = self.work
-        mg.v_cycle(self.bottom, b_d, z_d, X, B, Rs, partial, nu1, nu2)
-        coarse, co = z_d, 0
-        for level in range(D - 1, -1, -1):
-            F = self.frames[level]
-            prolong_constant(coarse, self.x[level], F.off, F.off + F.m, F.off, co)  # halos too
-            self._smooth(level, (1, 0), nu2)
-            coarse, co = self.x[level], F.off
-        z[:] = self.x[0]
+@njit(cache=True, error_model="numpy")
+def _mean(F, a, partial, stats):
+    """The mean of a over the whole grid (owned rows of F), in row order: (mean, error)."""
+    mg.row_sums(a, partial, F.lo, F.lo + F.n)
+    total, err = _total(F, partial, stats)
+    return total / (F.bounds[-1] * a.shape[1]), err
 
-    def solve(self, rhs_own: np.ndarray, rtol: float = mg.RTOL, max_iter: int = mg.MAX_ITER, nu1: int = 1,
-              nu2: int = 1, atol: float = 0.0):
-        """`multigrid.mg_solve` for b' = rhs on the owned rows (n, nx): (p' on the fine frame's rows,
-        halos included; the top row of p' (nx,), the same on every rank; iterations; converged)."""
-        F, nx = self.frames[0], self.nx
-        rhs = np.zeros((F.m, nx))
-        rhs[F.own] = rhs_own
-        m = self._mean(rhs)
-        r = rhs - m
-        x = np.zeros((F.m, nx))
-        bnorm = math.sqrt(self._dot(r, r))
-        limit = max(rtol * bnorm, atol)
-        if bnorm == 0.0:
-            return x, np.zeros(nx), 0, True
-        z, q = np.zeros((F.m, nx)), np.zeros((F.m, nx))
-        self.v_cycle(r, z, nu1, nu2)
-        z -= self._mean(z)
-        d = z.copy()
-        rz = self._dot(r, z)
-        converged, it = False, max_iter
-        for k in range(1, max_iter + 1):
-            mg.apply_rows(self.cx[0], self.cy[0], d, q, F.lo, F.lo + F.n)
-            alpha = rz / self._dot(d, q)
-            x += alpha * d
-            r -= alpha * q
-            if math.sqrt(self._dot(r, r)) <= limit:
-                converged, it = True, k
-                break
-            self.v_cycle(r, z, nu1, nu2)
-            z -= self._mean(z)
-            rz_new = self._dot(r, z)
-            beta = rz_new / rz
-            rz = rz_new
-            d = z + beta * d
-        self.iterations += it
-        top = np.array(x[F.lo + F.n - 1]) if F.b == F.n_rows else np.empty(nx)
-        top = self.comm.bcast_array(top, root=self.comm.size - 1)
-        shift = top[-1]
-        x -= shift
-        return x, top - shift, it, converged
+
+@njit(cache=True, error_model="numpy")
+def slab_solve(h, rhs, rtol, max_iter, nu1, nu2, atol, stats):
+    """`multigrid.mg_solve` for b' = rhs on the owned rows of the fine frame (m, nx): (p' on the
+    frame's rows, halos included; the top row of p' (nx,), the same on every rank; iterations;
+    converged; MPI's error code)."""
+    F = h[0][0]
+    m, nx = rhs.shape
+    partial = np.zeros(m)
+    r_in = np.zeros((m, nx))
+    r_in[F.lo:F.lo + F.n] = rhs[F.lo:F.lo + F.n]
+    mean, err = _mean(F, r_in, partial, stats)
+    r = r_in - mean
+    x = np.zeros((m, nx))
+    rr, e = _dot(F, r, r, partial, stats)
+    err |= e
+    bnorm = np.sqrt(rr)
+    limit = max(rtol * bnorm, atol)
+    if bnorm == 0.0:
+        return x, np.zeros(nx), 0, True, err
+    z, q = np.zeros((m, nx)), np.zeros((m, nx))
+    err |= v_cycle(h, r, z, nu1, nu2, stats)
+    zm, e = _mean(F, z, partial, stats)
+    z -= zm
+    d = z.copy()
+    rz, e2 = _dot(F, r, z, partial, stats)
+    err |= e | e2
+    converged, it = False, max_iter
+    for k in range(1, max_iter + 1):
+        mg.apply_rows(h[10], h[11], d, q, F.lo, F.lo + F.n)
+        dq, e = _dot(F, d, q, partial, stats)
+        alpha = rz / dq
+        x += alpha * d
+        r -= alpha * q
+        rr, e2 = _dot(F, r, r, partial, stats)
+        err |= e | e2
+        if np.sqrt(rr) <= limit:
+            converged, it = True, k
+            break
+        err |= v_cycle(h, r, z, nu1, nu2, stats)
+        zm, e = _mean(F, z, partial, stats)
+        z -= zm
+        rz_new, e2 = _dot(F, r, z, partial, stats)
+        err |= e | e2
+        beta = rz_new / rz
+        rz = rz_new
+        d = z + beta * d
+    top = x[F.lo + F.n - 1].copy() if F.top else np.empty(nx)
+    err |= bcast(F.mpi, top, F.bounds.shape[0] - 2)
+    shift = top[-1]
+    x -= shift
+    return x, top - shift, it, converged, err

@@ -25,12 +25,18 @@ Discretisation (finite volumes on the staggered grid of `grid.py`, cell volume V
 - SIMPLE (eqs 3-17 to 3-36) with momentum under-relaxation alpha_u (d = eps_f A alpha_u / a_P) and
   pressure under-relaxation alpha_p (p += alpha_p p'); velocities take the full correction, so after
   every iteration each cell's mass balance holds to the precision of the p' solve (a direct solve,
-  then CG to 1e-10 of b' preconditioned with its factor: `linear.PressureSolver`).
+  then CG to 1e-10 of b' preconditioned with its factor: `linear.pressure_solve`).
 - Stopping rule: stop after the iteration in which all three normalised residuals are below `tol`
   (or at `max_iter`, reported as not converged). Mass: sum over cells of |mass imbalance of u*|
   divided by the largest of the inflow, the summed |rate of change of gas mass| of the cells and
   rho max|eps_f u_y| W T. u_x and u_y: sum |a_P u - sum a_nb u_nb - b| at the iterate the
   iteration starts from, divided by the momentum scale sum |a_P u| + |b| over both components.
+
+Decomposition (issue 12 item 6): both kernels run on the local arrays of a `halo.Slab`, cell rows
+with their halo rows, and make their messages themselves (halo refreshes, gathers of per-row sums
+and of the p' system: `halo`); `step` passes one slab covering the grid and no MPI handles, the
+K-rank step (`parallel.gas_slabs`) its rank's rows. Boundary conditions, relaxation, the stopping
+rule and the report (`run_kernel`) are therefore written once.
 
 Boundaries (thesis Fig 2.5): side walls no-slip (u_x = 0 on x = 0, W; u_y = 0 on the wall, a half
 cell from the nearest u_y, in the wall shear); inlet y = 0: eps u_y = U, u_x = 0; outlet y = H: zero
@@ -50,9 +56,19 @@ from numba import njit
 
 from fluidsweep.errors import GasDiverged, GasNotConverged
 from fluidsweep.gas.grid import GasState, Grid, x_face_average, y_face_average
-from fluidsweep.gas.halo import MESSAGES, RECEIVED, gather_rows, refresh, unknown_rows, whole
+from fluidsweep.gas.halo import (
+    MESSAGES,
+    RECEIVED,
+    SOLVE_NS,
+    any_rank,
+    gather_rows,
+    now_ns,
+    refresh,
+    unknown_rows,
+    whole,
+)
 from fluidsweep.gas.linear import pressure_solve, rb_half_sweep, residual_rows, row_order_sum
-from fluidsweep.gas.multigrid import CONSTANT, HARMONIC, mg_setup, mg_solve
+from fluidsweep.gas.mg_slabs import slab_setup, slab_solve
 from fluidsweep.gas.multigrid import MAX_ITER as MG_MAX_ITER
 from fluidsweep.gas.multigrid import RTOL as MG_RTOL
 
@@ -81,7 +97,8 @@ class SimpleControls:
     algorithm: str = "simple"  # "simple" (outer iterations) or "piso" (one predictor, correctors)
     correctors: int = 2  # PISO pressure corrections per gas step
     # the p' solve: "banded" (Cholesky, then CG with its factor: `linear.pressure_solve`) or
-    # "multigrid" (CG with a V-cycle to 1e-10: `multigrid.mg_solve`; on slabs `mg_slabs`)
+    # "multigrid" (CG with a V-cycle to 1e-10: `multigrid.mg_solve`'s bits, split over the slabs by
+    # `mg_slabs`)
     pressure_solver: str = "banded"
 
     def __post_init__(self):
@@ -104,6 +121,7 @@ class StepReport:
     uy_residual: float
     tol: float
     history: list = field(default_factory=list, repr=False)  # (mass, ux, uy) per iteration
+    solve_seconds: float = field(default=0.0, repr=False)  # in the p' solves (set-up included), this rank
 
     @property
     def message(self) -> str:
@@ -234,16 +252,6 @@ def outlet_velocity(uy, out_area, outflow):
     shift = (outflow - flow) / area
     for i in range(nx):
         uy[top, i] = uy[top - 1, i] + shift
-
-
-@njit(cache=True, error_model="numpy")
-def global_balance(d_eps, rho, inv_dt, inlet, vol, section):
-    """The outlet's volume flow (m^3/s) and the flux scale of the mass residual (`step_setup`)
-    from eps - eps_old of the whole grid (the slab step gathers it)."""
-    inflow = inlet * section
-    outflow = inflow - row_order_sum(d_eps) * vol * inv_dt
-    flux_ref = rho * max(abs(inflow), row_order_sum(np.abs(d_eps)) * vol * inv_dt, 1e-300)
-    return outflow, flux_ref
 
 
 @njit(cache=True, error_model="numpy")
@@ -409,29 +417,48 @@ def momentum_residuals(rows, face_rows):
 
 
 @njit(cache=True, error_model="numpy")
-def correct(slab, ux, uy, p, p_top, d_x, d_y, p_all, alpha, ux_du, uy_du, nb_x, nb_y):
-    """The corrections of one p' solve on the local arrays, from the whole-grid p' p_all: u += u',
-    u' = d (p'_P - p'_N) on every local interior face (the halos are refreshed after); with PISO's
-    du arrays (0 rows otherwise) du = nb + u'; p += alpha p' and the reference p -= mean(p[ny - 1])
-    from the copy p_top of the top row that every rank keeps (the same bits everywhere)."""
+def banded_correction(slab, c_x_all, c_y_all, imb_all, factor, m):
+    """p' by the banded solve of the gathered system c_x_all, c_y_all, b' = -imb_all
+    (`linear.pressure_solve`, the factor kept), the same on every rank: (p' on the m local rows, its
+    top row, whether it is not finite, the factor)."""
+    ny = slab.bounds[-1]
+    p_all, factor, _, _ = pressure_solve(c_x_all, c_y_all, -imb_all, factor)
+    p_corr = np.ascontiguousarray(p_all[slab.off:slab.off + m])
+    return p_corr, p_all[ny - 1].copy(), not np.all(np.isfinite(p_all)), factor
+
+
+@njit(cache=True, error_model="numpy")
+def multigrid_correction(slab, h, imbalance, stats):
+    """p' by the split multigrid (`mg_slabs.slab_solve`, hierarchy h) for b' = -imbalance on the local
+    rows: (p' on the local rows, its top row, whether it is not finite on some rank, MPI's error
+    code)."""
+    p_corr, top, _, _, err = slab_solve(h, -imbalance, MG_RTOL, MG_MAX_ITER, 1, 1, 0.0, stats)
+    bad, e = any_rank(slab, not np.all(np.isfinite(p_corr)), stats)
+    return p_corr, top, bad, err | e
+
+
+@njit(cache=True, error_model="numpy")
+def correct(ux, uy, p, p_top, d_x, d_y, p_corr, p_corr_top, alpha, du_x, du_y, nb_x, nb_y):
+    """The corrections of one p' solve on the local arrays: u += u', u' = d (p'_P - p'_N) on every
+    local interior face (the halos are refreshed after); with PISO's du arrays (0 rows otherwise)
+    du = nb + u'; p += alpha p' and the reference p -= mean(p[ny - 1]) from the copy p_top of the
+    top row that every rank keeps (p_corr_top: that row of p'), so the same bits everywhere."""
     m, nx = p.shape
-    ny = p_all.shape[0]
-    off = slab.off
-    piso = ux_du.shape[0] > 0
+    piso = du_x.shape[0] > 0
     for j in range(m):
         for i in range(1, nx):
-            dp = d_x[j, i] * (p_all[off + j, i - 1] - p_all[off + j, i])
+            dp = d_x[j, i] * (p_corr[j, i - 1] - p_corr[j, i])
             ux[j, i] += dp
             if piso:
-                ux_du[j, i] = nb_x[j, i] + dp
+                du_x[j, i] = nb_x[j, i] + dp
     for j in range(1, m):
         for i in range(nx):
-            dp = d_y[j, i] * (p_all[off + j - 1, i] - p_all[off + j, i])
+            dp = d_y[j, i] * (p_corr[j - 1, i] - p_corr[j, i])
             uy[j, i] += dp
             if piso:
-                uy_du[j, i] = nb_y[j, i] + dp
-    p += alpha * p_all[off:off + m]
-    p_top += alpha * p_all[ny - 1]
+                du_y[j, i] = nb_y[j, i] + dp
+    p += alpha * p_corr
+    p_top += alpha * p_corr_top
     shift = row_order_sum(p_top) / nx
     p -= shift
     p_top -= shift
@@ -444,8 +471,8 @@ def simple_kernel(ux, uy, p, p_top, ux_old, uy_old, eps, eps_old, kx, ky, kvx, k
     """The SIMPLE iterations of one gas step (module docstring), compiled whole, on the local arrays
     of `slab` (`halo.Slab`; a serial step passes `halo.whole`): ux, uy, p and p_top (the top row of
     p, on every rank) are the first guesses and are overwritten with the result; history
-    (max_iter, 3) gets the normalised residuals (mass, u_x, u_y) of each iteration; stats (2,) adds
-    up the MPI calls and the doubles they brought.
+    (max_iter, 3) gets the normalised residuals (mass, u_x, u_y) of each iteration; stats (3,) adds
+    up the MPI calls, the doubles they brought and the nanoseconds of the p' solves (`halo`).
 
     Per iteration: the momentum residuals at the iterate, the under-relaxed sweeps (a halo refresh
     after every colour), the outlet (its sums lie in the top slab's top row), one gather (per-row
@@ -505,15 +532,18 @@ def simple_kernel(ux, uy, p, p_top, ux_old, uy_old, eps, eps_old, kx, ky, kvx, k
         history[it - 1, 0] = r_mass
         history[it - 1, 1] = r_x
         history[it - 1, 2] = r_y
+        t0 = now_ns()
         if system:
-            p_corr, factor, _, _ = pressure_solve(c_x_all, c_y_all, -imb, factor)
-        else:  # multigrid, on one slab covering the grid
-            h = mg_setup(c_x, c_y, 2, HARMONIC, CONSTANT)
-            p_corr = mg_solve(h, -imbalance, MG_RTOL, MG_MAX_ITER, 1, 1, 0.0)[0]
-        if not (np.isfinite(r_mass) and np.isfinite(r_x) and np.isfinite(r_y)
-                and np.all(np.isfinite(p_corr))):
+            p_corr, p_corr_top, bad, factor = banded_correction(slab, c_x_all, c_y_all, imb, factor, m)
+        else:
+            h, e = slab_setup(slab, c_x, c_y, stats)
+            p_corr, p_corr_top, bad, e2 = multigrid_correction(slab, h, imbalance, stats)
+            if e | e2:
+                return it, MPI_FAILED
+        stats[SOLVE_NS] += now_ns() - t0
+        if not (np.isfinite(r_mass) and np.isfinite(r_x) and np.isfinite(r_y)) or bad:
             return it, DIVERGED
-        correct(slab, ux, uy, p, p_top, d_x, d_y, p_corr, alpha_p, none, none, none, none)
+        correct(ux, uy, p, p_top, d_x, d_y, p_corr, p_corr_top, alpha_p, none, none, none, none)
         if refresh(slab, ux, none, uy, none, stats) != 0:
             return it, MPI_FAILED
         if max(r_mass, r_x, r_y) < tol:
@@ -594,8 +624,11 @@ def piso_kernel(ux, uy, p, p_top, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy
     correction_factors(d_x, d_y, ex, ey, cx[4], cy[4], ax, ay)
     c_x, c_y = rho * ex * ax * d_x, rho * ey * ay * d_y
     factor = np.zeros((0, nx + 1))
-    if solver == 1:  # multigrid, on one slab covering the grid: one hierarchy serves the step
-        h = mg_setup(c_x, c_y, 2, HARMONIC, CONSTANT)
+    if solver == 1:  # the split multigrid: one hierarchy serves the step
+        t0 = now_ns()
+        h, e = slab_setup(slab, c_x, c_y, stats)
+        err |= e
+        stats[SOLVE_NS] += now_ns() - t0
     du_x, nb_x = np.zeros((m, nx + 1)), np.zeros((m, nx + 1))
     du_y, nb_y = np.zeros((m + 1, nx)), np.zeros((m + 1, nx))
     rows_x = np.zeros((2, m))
@@ -640,12 +673,15 @@ def piso_kernel(ux, uy, p, p_top, ux_old, uy_old, eps, eps_old, kx, ky, kvx, kvy
             if np.any(heads[:, 1] > 0.0):
                 return c, DIVERGED
             break
+        t0 = now_ns()
         if solver == 1:
-            p_corr = mg_solve(h, -imbalance, MG_RTOL, MG_MAX_ITER, 1, 1, 0.0)[0]
+            p_corr, p_corr_top, _, _, e = slab_solve(h, -imbalance, MG_RTOL, MG_MAX_ITER, 1, 1, 0.0, stats)
+            err |= e
         else:
-            p_corr, factor, _, _ = pressure_solve(c_x_all, c_y_all, -imb, factor)
+            p_corr, p_corr_top, _, factor = banded_correction(slab, c_x_all, c_y_all, imb, factor, m)
+        stats[SOLVE_NS] += now_ns() - t0
         more = c + 1 < correctors  # another neighbour part follows: du needs its halos
-        correct(slab, ux, uy, p, p_top, d_x, d_y, p_corr, 1.0, du_x, du_y, nb_x, nb_y)
+        correct(ux, uy, p, p_top, d_x, d_y, p_corr, p_corr_top, 1.0, du_x, du_y, nb_x, nb_y)
         err |= refresh(slab, ux, du_x if more else none, uy, du_y if more else none, stats)
     status = CONVERGED if history[correctors, 0] < 1e-9 else NOT_CONVERGED
     return correctors, status
@@ -667,7 +703,7 @@ def run_kernel(grid: Grid, props: GasProperties, controls: SimpleControls, inv_d
     the slab step both come here. Returns (StepReport, the MPI calls it made, the bytes they
     brought); raises ValueError for bad input, GasDiverged for a field that is not finite (the
     same on every rank)."""
-    stats = np.zeros(2, dtype=np.int64)
+    stats = np.zeros(3, dtype=np.int64)
     args = (*fields, props.density, props.viscosity, inv_dt, props.density * props.gravity,
             props.inlet_velocity, grid.dx, grid.dy, grid.depth, grid.width)
     solver = PRESSURE_SOLVERS.index(controls.pressure_solver)
@@ -691,7 +727,7 @@ def run_kernel(grid: Grid, props: GasProperties, controls: SimpleControls, inv_d
         raise GasDiverged(f"gas fields not finite at iteration {it} of gas step {step_number}")
     r_mass, r_x, r_y = history[last]
     report = StepReport(status == CONVERGED, it, float(r_mass), float(r_x), float(r_y), controls.tol,
-                        [tuple(map(float, h)) for h in history])
+                        [tuple(map(float, h)) for h in history], 1e-9 * float(stats[SOLVE_NS]))
     return report, int(stats[MESSAGES]), 8 * int(stats[RECEIVED])
 
 

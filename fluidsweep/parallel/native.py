@@ -1,8 +1,9 @@
 """MPI from compiled code: the calls the K-rank steps make every step, callable inside njit kernels.
 
 `sendrecv` (MPI_Sendrecv: the ghost refresh, the gas's halo refresh), `allreduce_max`
-(MPI_Allreduce with MPI_MAX: the step's checks) and `allgatherv` (MPI_Allgatherv of doubles: the
-gas step's gathers of per-row sums and of the p' system) are declared to numba by symbol name over
+(MPI_Allreduce with MPI_MAX: the step's checks), `allgatherv` (MPI_Allgatherv of doubles: the
+gas step's gathers of per-row sums and of the p' system) and `bcast` (MPI_Bcast of doubles: the
+split multigrid's top row of p') are declared to numba by symbol name over
 the MPI library that mpi4py loaded, so a kernel that calls them is linked like one that calls libm,
 and caches like any other. They also implement the gas kernels' message calls (`gas.halo`) for a
 slab whose `mpi` is a handle array, so that the one gas step of `gas.solver` runs on K ranks. `load(comm)`
@@ -68,15 +69,16 @@ def load(comm) -> np.ndarray:
 
 
 def _declare(handle):
-    """MPI_Allreduce, MPI_Sendrecv and MPI_Allgatherv with handles of numba type `handle` (pointers
-    as intp)."""
+    """MPI_Allreduce, MPI_Sendrecv, MPI_Allgatherv and MPI_Bcast with handles of numba type `handle`
+    (pointers as intp)."""
     i32, ptr = types.int32, types.intp
     allreduce = types.ExternalFunction("MPI_Allreduce", i32(ptr, ptr, i32, handle, handle, handle))
     sendrecv = types.ExternalFunction(
         "MPI_Sendrecv", i32(ptr, i32, handle, i32, i32, ptr, i32, handle, i32, i32, handle, ptr))
     allgatherv = types.ExternalFunction(
         "MPI_Allgatherv", i32(ptr, i32, handle, ptr, ptr, ptr, handle, handle))
-    return allreduce, sendrecv, allgatherv
+    bcast = types.ExternalFunction("MPI_Bcast", i32(ptr, i32, handle, i32, handle))
+    return allreduce, sendrecv, allgatherv, bcast
 
 
 _DECLARED = {types.int32: _declare(types.int32), types.int64: _declare(types.int64)}
@@ -100,9 +102,15 @@ def allgatherv(handles, send, recv, counts, displs):
     raise TypeError("native.allgatherv is callable only from numba-compiled code")
 
 
+def bcast(handles, buf, root):
+    """The float array `buf` of rank `root` into `buf` on every rank; returns MPI's error code.
+    Only callable from compiled code."""
+    raise TypeError("native.bcast is callable only from numba-compiled code")
+
+
 @overload(sendrecv)
 def _sendrecv(handles, send, dest, recv, source):
-    _, mpi_sendrecv, _ = _DECLARED[handles.dtype]
+    _, mpi_sendrecv, _, _ = _DECLARED[handles.dtype]
 
     def impl(handles, send, dest, recv, source):
         status = np.empty(STATUS_WORDS, np.int64)
@@ -114,7 +122,7 @@ def _sendrecv(handles, send, dest, recv, source):
 
 @overload(allreduce_max)
 def _allreduce_max(handles, send, out):
-    mpi_allreduce, _, _ = _DECLARED[handles.dtype]
+    mpi_allreduce, _, _, _ = _DECLARED[handles.dtype]
 
     def impl(handles, send, out):
         return mpi_allreduce(send.ctypes.data, out.ctypes.data, send.size, handles[DOUBLE],
@@ -124,11 +132,20 @@ def _allreduce_max(handles, send, out):
 
 @overload(allgatherv)
 def _allgatherv(handles, send, recv, counts, displs):
-    _, _, mpi_allgatherv = _DECLARED[handles.dtype]
+    _, _, mpi_allgatherv, _ = _DECLARED[handles.dtype]
 
     def impl(handles, send, recv, counts, displs):
         return mpi_allgatherv(send.ctypes.data, send.size, handles[DOUBLE], recv.ctypes.data,
                               counts.ctypes.data, displs.ctypes.data, handles[DOUBLE], handles[COMM])
+    return impl
+
+
+@overload(bcast)
+def _bcast(handles, buf, root):
+    _, _, _, mpi_bcast = _DECLARED[handles.dtype]
+
+    def impl(handles, buf, root):
+        return mpi_bcast(buf.ctypes.data, buf.size, handles[DOUBLE], root, handles[COMM])
     return impl
 
 
@@ -148,3 +165,9 @@ def _halo_allgatherv(mpi, send, recv, counts, displs):
     if _handles(mpi):
         return lambda mpi, send, recv, counts, displs: allgatherv(mpi, send, recv, counts, displs)
 
+
+
+@overload(halo.bcast)
+def _halo_bcast(mpi, buf, root):
+    if _handles(mpi):
+        return lambda mpi, buf, root: bcast(mpi, buf, root)

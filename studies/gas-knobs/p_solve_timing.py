@@ -1,7 +1,8 @@
 """Time of one p' solve, banded (the gathered system, `linear.pressure_solve`) against the split
-multigrid (`gas.mg_slabs`), as the slab gas step does them: `python p_solve_timing.py` on one rank,
-`mpiexec -n K python p_solve_timing.py` on K. Both to |r| <= 1e-10 |b'| on the bed-like system of
-tests/verification/test_multigrid.py (a bubbling bed's face coefficients, 100x contrast).
+multigrid (`gas.mg_slabs`, compiled with its messages), as the slab gas step does them:
+`python p_solve_timing.py` on one rank, `mpiexec -n K python p_solve_timing.py` on K. Both to
+|r| <= 1e-10 |b'| on the bed-like system of tests/verification/test_multigrid.py (a bubbling bed's
+face coefficients, 100x contrast).
 
 Per grid: banded "first" (gather c_x, c_y, b', factorise, solve: a PISO step's first solve, a
 SIMPLE step's first iteration), banded "later" (gather, CG with the factor of a matrix 1 % away: the
@@ -18,10 +19,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "verification"))
 from test_multigrid import bed_system, zero_mean_rhs  # noqa: E402
 
-from fluidsweep.gas.linear import PressureSolver  # noqa: E402
-from fluidsweep.gas.mg_slabs import SlabMultigrid  # noqa: E402
+from fluidsweep.gas.grid import Grid  # noqa: E402
+from fluidsweep.gas.linear import pressure_solve  # noqa: E402
+from fluidsweep.gas.mg_slabs import slab_setup, slab_solve  # noqa: E402
 from fluidsweep.parallel.comm import world  # noqa: E402
 from fluidsweep.parallel.gas_phase import row_bounds  # noqa: E402
+from fluidsweep.parallel.gas_slabs import SlabLayout  # noqa: E402
 
 GRIDS = [(170, 10), (200, 33), (400, 66)]  # (ny, nx)
 REPEATS = 7
@@ -58,26 +61,26 @@ def measure(comm, ny: int, nx: int) -> tuple:
     top = comm.rank == comm.size - 1
 
     def banded_first():
-        solver = PressureSolver(nx)
-        return solver.solve(*gathered(comm, bounds, c_x[a:e], c_y[a:e + top], b[a:e])), solver
+        system = gathered(comm, bounds, c_x[a:e], c_y[a:e + top], b[a:e])
+        return pressure_solve(*system, np.zeros((0, nx + 1)))
 
-    t_first, (_, solver) = timed(comm, banded_first)
+    t_first, (_, factor, _, _) = timed(comm, banded_first)
 
     def banded_later():
-        s = PressureSolver(nx)
-        s.factor = solver.factor
         cx, cy, rhs = gathered(comm, bounds, near[0][a:e], near[1][a:e + top], b[a:e])
-        return s.solve(cx, cy, rhs), s.cg_iterations
+        return pressure_solve(cx, cy, rhs, factor)
 
-    t_later, (_, cg_its) = timed(comm, banded_later)
-    mg = SlabMultigrid(comm, bounds, ny, nx)
+    t_later, (_, _, cg_its, _) = timed(comm, banded_later)
+    layout = SlabLayout.of(Grid(nx, ny, 1.0, 1.0, 1.0), bounds, comm.rank, comm.size)
+    slab, o, m = layout.slab(comm), layout.off, layout.m
 
-    def multigrid():
-        mg.setup(c_x[a:e], c_y[a:e + top])
-        return mg.solve(b[a:e])
+    def multigrid():  # the gas step's call (gas.solver.multigrid_correction) on the local frame
+        stats = np.zeros(3, dtype=np.int64)
+        h, _ = slab_setup(slab, c_x[o:o + m], c_y[o:o + m + 1], stats)
+        return slab_solve(h, b[o:o + m], 1e-10, 100, 1, 1, 0.0, stats), len(h[1])
 
-    t_mg, (_, _, its, _) = timed(comm, multigrid)
-    return f"{nx}x{ny}", comm.size, t_first, t_later, cg_its, t_mg, its, mg.split
+    t_mg, ((_, _, its, _, _), split) = timed(comm, multigrid)
+    return f"{nx}x{ny}", comm.size, t_first, t_later, cg_its, t_mg, its, split
 
 
 def main():

@@ -27,11 +27,12 @@ def test_quick_scaling_bench(tmp_path, mpirun):
         assert row["ghost refresh B/step (max)"] > 0 and row["gas particles B/step (max)"] > 0
         # reductions received: the step loop's (3 doubles: the worst overlap, the next drift's
         # displacement and box check), one a step and one each time it is entered (after a gas
-        # step: at most gas steps + 1 entries); every gas step the finite check (1) and every
-        # rank's floor hits (k); every list build every rank's work (k, the rebalance check)
+        # step: at most gas steps + 1 entries); every gas step every rank's floor hits (k; the gas
+        # step's own checks travel in its compiled gathers, "gas solve"); every list build every
+        # rank's work (k, the rebalance check)
         loop = row["step reductions"]
         assert steps <= loop <= steps + row["gas steps"] + 1
-        expected = 24 * loop + 8 * (1 + k) * row["gas steps"] + 8 * k * row["rebuilds"]
+        expected = 24 * loop + 8 * k * row["gas steps"] + 8 * k * row["rebuilds"]
         assert row["reductions B/step (max)"] * steps == pytest.approx(expected, rel=1e-12)
         # after each gas step a rank receives only the rows its particles sample, not the whole
         # grid's five fields (the exact rows: tests/mpi/test_parallel_gas.py)

@@ -107,8 +107,8 @@ def test_one_slab_is_the_serial_step(serial, label):
 @pytest.mark.parametrize("k", [2, 3, 4])
 def test_k_ranks_give_the_serial_step(serial, coupled_serial, tmp_path, k, mpirun):
     out = tmp_path / f"gas{k}"
-    # The split multigrid's ~400 messages a solve from Python make 4 ranks oversubscribed on two
-    # cores cost two minutes; its row-order sums over an interior rank are checked on 3 already.
+    # 4 ranks oversubscribed on two cores skip the split multigrid (its ~400 messages a solve);
+    # its row-order sums over an interior rank are checked on 3 already.
     labels = [label for label in cases.CONTROLS if k < 4 or not label.endswith("-mg")]
     mpirun.python(k, SCRIPT, out, ",".join(labels), timeout=600)
     data = np.load(out.with_suffix(".npz"))

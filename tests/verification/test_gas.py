@@ -216,17 +216,17 @@ def test_restarted_step_is_identical():
 
 
 def test_pressure_solver_reuses_its_factor_and_keeps_the_direct_answer():
-    """The p' solves of a gas step (linear.PressureSolver): the first is the banded Cholesky solve;
+    """The p' solves of a gas step (linear.pressure_solve): the first is the banded Cholesky solve;
     for a matrix 1 % away the CG preconditioned with that factor meets |r| <= 1e-10 |b| in a few
     iterations, so its answer is the direct one to about cond(A) 1e-10 (the check allows 1e-7 of
     max |p'|); a matrix 10x away takes more than MAX_CG iterations and is factorised afresh."""
     from fluidsweep.gas.linear import (
         MAX_CG,
-        PressureSolver,
         band_cholesky,
         band_multiply,
         band_solve,
         pressure_matrix,
+        pressure_solve,
     )
 
     rng = np.random.default_rng(3)
@@ -241,22 +241,20 @@ def test_pressure_solver_reuses_its_factor_and_keeps_the_direct_answer():
 
     rhs = rng.normal(size=(ny, nx))
     rhs -= rhs.mean()  # compatible with the all-Neumann problem
-    solver = PressureSolver()
     c_x, c_y = system(1.0)
-    first = solver.solve(c_x, c_y, rhs)
+    first, factor, its, factorised = pressure_solve(c_x, c_y, rhs, np.zeros((0, nx + 1)))
     lb = pressure_matrix(c_x, c_y)
     b = rhs.ravel()[:-1]
     np.testing.assert_allclose(band_multiply(lb, first.ravel()[:-1]), b, atol=1e-9 * np.abs(b).max())
-    assert solver.factorisations == 1 and first[-1, -1] == 0.0
+    assert factorised and its == 0 and first[-1, -1] == 0.0
     near = tuple(c * (1 + 0.01 * rng.uniform(-1, 1, c.shape)) for c in (c_x, c_y))
-    got = solver.solve(*near, rhs)
+    got, factor, its, factorised = pressure_solve(*near, rhs, factor)
     direct = band_solve(band_cholesky(pressure_matrix(*near)), b)
-    assert solver.factorisations == 1 and 0 < solver.cg_iterations <= MAX_CG
+    assert not factorised and 0 < its <= MAX_CG
     assert np.abs(got.ravel()[:-1] - direct).max() < 1e-7 * np.abs(direct).max()
     far = system(10.0)
     far = (far[0] * rng.uniform(0.1, 10, far[0].shape), far[1] * rng.uniform(0.1, 10, far[1].shape))
-    solver.solve(*far, rhs)
-    assert solver.factorisations == 2
+    assert pressure_solve(*far, rhs, factor)[3]
 
 
 PISO = SimpleControls(algorithm="piso", correctors=2)

@@ -254,19 +254,20 @@ def test_atol_stops_at_an_absolute_residual():
 
 @pytest.mark.parametrize("ny, nx", [(170, 10), (75, 7)])
 def test_the_slab_solve_on_one_rank_is_the_serial_solve(ny, nx):
-    """gas.mg_slabs on one rank (SerialComm: every level its own, the coarsest gathered) gives
-    mg_solve's bits and iteration count; the K-rank runs are in tests/mpi/test_parallel_gas.py."""
-    from fluidsweep.gas.mg_slabs import SlabMultigrid
-    from fluidsweep.parallel.comm import SerialComm
+    """gas.mg_slabs on one slab covering the grid (gas.halo.whole: every level its own, the coarsest
+    gathered, no MPI call) gives mg_solve's bits and iteration count; the K-rank runs are in
+    tests/mpi/test_parallel_gas.py."""
+    from fluidsweep.gas.halo import MESSAGES, whole
+    from fluidsweep.gas.mg_slabs import slab_setup, slab_solve
 
     c_x, c_y = bed_system(ny, nx)
     rhs = 3.0 * zero_mean_rhs(ny, nx, 5)
     h = mg.mg_setup(c_x, c_y, 2, mg.HARMONIC, mg.CONSTANT)
     ref, its, _, _ = mg.mg_solve(h, rhs, 1e-10, 100, 1, 1, 0.0)
-    slabs = SlabMultigrid(SerialComm(), [0, ny], ny, nx)
-    slabs.setup(c_x, c_y)
-    p, top, it, ok = slabs.solve(rhs)
-    assert ok and it == its
+    stats = np.zeros(3, dtype=np.int64)
+    slabs, err = slab_setup(whole(ny), c_x, c_y, stats)
+    p, top, it, ok, err2 = slab_solve(slabs, rhs, 1e-10, 100, 1, 1, 0.0, stats)
+    assert ok and it == its and err == err2 == 0 and stats[MESSAGES] == 0
     assert np.array_equal(p, ref) and np.array_equal(top, ref[-1])
 
 
