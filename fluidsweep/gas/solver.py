@@ -373,14 +373,16 @@ def gather_step(slab, head, res_x, res_y, imbalance, c_x, c_y, with_imbalance, w
 
     Returns (heads (K, len(head)); per row of the grid the q residual columns and the sum of
     |imbalance| (ny, q + 1); per face the q residual columns (ny + 1, q); the whole imbalance, c_x
-    and c_y (0 columns where not gathered); MPI's error code).
+    and c_y (0 columns where not gathered; on one slab the arrays given, not copies); MPI's error
+    code).
     """
     j0, n, nf = slab.lo, slab.n, slab.n + int(slab.top)
     nx = imbalance.shape[1]
     q = res_x.shape[0]
-    wi = nx if with_imbalance else 0
-    wx = nx + 1 if with_matrix else 0
-    wy = nx if with_matrix else 0
+    one = slab.bounds.shape[0] == 2  # one slab covering the grid: its arrays are the whole grid's
+    wi = nx if with_imbalance and not one else 0
+    wx = nx + 1 if with_matrix and not one else 0
+    wy = nx if with_matrix and not one else 0
     cells = np.empty((n, q + 1 + wi + wx))
     faces = np.empty((nf, q + wy))
     for j in range(n):
@@ -402,9 +404,9 @@ def gather_step(slab, head, res_x, res_y, imbalance, c_x, c_y, with_imbalance, w
     heads, cells, faces, err = gather_rows(slab, head, cells, faces, stats)
     rows = np.ascontiguousarray(cells[:, :q + 1])
     face_rows = np.ascontiguousarray(faces[:, :q])
-    imb = np.ascontiguousarray(cells[:, q + 1:q + 1 + wi])
-    cx = np.ascontiguousarray(cells[:, q + 1 + wi:])
-    cy = np.ascontiguousarray(faces[:, q:])
+    imb = imbalance if one and with_imbalance else np.ascontiguousarray(cells[:, q + 1:q + 1 + wi])
+    cx = c_x if one and with_matrix else np.ascontiguousarray(cells[:, q + 1 + wi:])
+    cy = c_y if one and with_matrix else np.ascontiguousarray(faces[:, q:])
     return heads, rows, face_rows, imb, cx, cy, err
 
 
