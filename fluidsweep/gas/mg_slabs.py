@@ -139,16 +139,16 @@ def slab_setup(slab, c_x, c_y, stats, coarse_rows=2):
         bs.append(np.zeros((m, nx)))
         rs.append(np.zeros((m, nx)))
     rows = roff[nlev] - r0
-    work = (np.empty((rows, nx)), np.empty((rows, nx)), np.empty((rows, nx)), np.empty(max(rows, 1)))
+    work = (np.empty((rows, nx)), np.empty((rows, nx)), np.empty((rows, nx)), np.empty(max(rows, 1)),
+            np.empty((C.n, nx)), np.empty((nyl[split], nx)), none)
     return (slabs, cxs, cys, cps, invs, bottom, xs, bs, rs, work, fine_cx, fine_cy), err | e
 
 
 @njit(cache=True, error_model="numpy")
 def _smooth(h, level, first, nu, stats):
     """nu zebra sweeps of level `level`, colours `first` then 1 - first, a halo refresh after each."""
-    slabs, cxs, cys, cps, invs, _, xs, bs, _, _, _, _ = h
-    F, x = slabs[level], xs[level]
-    none = np.empty((0, x.shape[1]))
+    slabs, cxs, cys, cps, invs, _, xs, bs, _, work, _, _ = h
+    F, x, none = slabs[level], xs[level], work[6]
     err = 0
     for _ in range(nu):
         for colour in (first, 1 - first):
@@ -161,15 +161,15 @@ def _smooth(h, level, first, nu, stats):
 @njit(cache=True, error_model="numpy")
 def v_cycle(h, r, z, nu1, nu2, stats):
     """z = `multigrid.v_cycle` of r (fine frame arrays; z's halo rows current on return); returns
-    MPI's error code."""
+    MPI's error code. On one rank the bottom level is the rank's own rows: no gather, no copy."""
     slabs, cxs, cys, _, _, bottom, xs, bs, rs, work, _, _ = h
+    X, B, R, partial, own, z_d, none = work
     split = len(cxs)
-    nx = r.shape[1]
-    none = np.empty((0, nx))
     err = 0
     C = slabs[0]
-    own = r[C.lo:C.lo + C.n].copy()  # the fine rows themselves where no level is split
-    if split > 0:
+    if split == 0:  # the fine rows themselves are the gathered level
+        own[:] = r[C.lo:C.lo + C.n]
+    else:
         bs[0][:] = r
     for level in range(split):
         F, C = slabs[level], slabs[level + 1]
@@ -181,12 +181,13 @@ def v_cycle(h, r, z, nu1, nu2, stats):
         if level + 1 < split:
             restrict_constant(rs[level], bs[level + 1], ca, cb, F.bounds[-1], F.off, C.off)
         else:
-            own = np.empty((C.n, nx))
             restrict_constant(rs[level], own, ca, cb, F.bounds[-1], F.off, ca)
-    _, b_d, _, e = gather_rows(C, np.empty(0), own, np.empty((C.n + int(C.top), 0)), stats)
-    X, B, R, partial = work
-    z_d = np.empty(b_d.shape)
-    mg.v_cycle(bottom, b_d, z_d, X, B, R, partial, nu1, nu2)
+    e = 0
+    if C.bottom and C.top:
+        mg.v_cycle(bottom, own, z_d, X, B, R, partial, nu1, nu2)
+    else:
+        _, b_d, _, e = gather_rows(C, np.empty(0), own, np.empty((C.n + int(C.top), 0)), stats)
+        mg.v_cycle(bottom, b_d, z_d, X, B, R, partial, nu1, nu2)
     if split == 0:
         z[:] = z_d[C.off:C.off + z.shape[0]]
         return err | e
@@ -202,8 +203,11 @@ def v_cycle(h, r, z, nu1, nu2, stats):
 
 @njit(cache=True, error_model="numpy")
 def _total(F, partial, stats):
-    """The sum over the whole grid of the owned rows' partial sums, in row order: (sum, error)."""
+    """The sum over the whole grid of the owned rows' partial sums, in row order: (sum, error); one
+    gather of n values per rank (none on one rank)."""
     n = F.n
+    if F.bottom and F.top:
+        return mg.sum_rows(partial[F.lo:F.lo + n]), 0
     _, whole, _, err = gather_rows(F, np.empty(0), partial[F.lo:F.lo + n].copy().reshape(n, 1),
                                    np.empty((n + int(F.top), 0)), stats)
     return mg.sum_rows(whole[:, 0].copy()), err
@@ -255,8 +259,10 @@ def slab_solve(h, rhs, rtol, max_iter, nu1, nu2, atol, stats):
         mg.apply_rows(h[10], h[11], d, q, F.lo, F.lo + F.n)
         dq, e = _dot(F, d, q, partial, stats)
         alpha = rz / dq
-        x += alpha * d
-        r -= alpha * q
+        for j in range(m):
+            for i in range(nx):
+                x[j, i] += alpha * d[j, i]
+                r[j, i] -= alpha * q[j, i]
         rr, e2 = _dot(F, r, r, partial, stats)
         err |= e | e2
         if np.sqrt(rr) <= limit:
@@ -269,7 +275,9 @@ def slab_solve(h, rhs, rtol, max_iter, nu1, nu2, atol, stats):
         err |= e | e2
         beta = rz_new / rz
         rz = rz_new
-        d = z + beta * d
+        for j in range(m):
+            for i in range(nx):
+                d[j, i] = z[j, i] + beta * d[j, i]
     top = x[F.lo + F.n - 1].copy() if F.top else np.empty(nx)
     err |= bcast(F.mpi, top, F.bounds.shape[0] - 2)
     shift = top[-1]
