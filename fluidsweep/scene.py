@@ -201,6 +201,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                           'corrections per gas step; "simple": outer iterations to gas_tolerance '
                           "(bench gas: PISO 2 within the repeat's noise at 0.24 of SIMPLE 1e-6's cost)"),
         "gas_piso_correctors": (int, 2, positive, "PISO pressure corrections per gas step"),
+        "gas_pressure_solver": (str, "banded", choice("banded", "multigrid"),
+                                "the p' solve (eq 3-30): \"banded\" (the system gathered whole, banded "
+                                "Cholesky: gas.linear) or \"multigrid\" (CG with a y-coarsening V-cycle, "
+                                "split over the gas slabs: gas.multigrid, gas.mg_slabs)"),
         "gas_tolerance": (NUMBER, 1e-6, positive, "SIMPLE stops when its normalised residuals are below"),
         "gas_max_iterations": (int, 200, positive, "SIMPLE iterations per gas step at most"),
         "gas_relaxation_velocity": (NUMBER, 0.7, _fraction, "SIMPLE under-relaxation of the velocities"),
@@ -239,7 +243,8 @@ OPTIONAL_TABLES = ("gas", "parallel")
 # with which the physics is what it was before the key existed. Scene.hash leaves such a key out while
 # it has that value. An off value may never change, and a key already hashed may never be added here.
 NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0, "liquid.conserve": False, "liquid.content": 0.0,
-                           "liquid.wall_bridges": False, "particles.radius_distribution": None}
+                           "liquid.wall_bridges": False, "particles.radius_distribution": None,
+                           "numerics.gas_pressure_solver": "banded"}
 
 
 def resolve(data: dict[str, Any]) -> dict[str, Any]:

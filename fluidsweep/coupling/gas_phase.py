@@ -69,7 +69,7 @@ class GasPhase:
         self.controls = SimpleControls(
             alpha_u=n["gas_relaxation_velocity"], alpha_p=n["gas_relaxation_pressure"],
             tol=n["gas_tolerance"], max_iter=n["gas_max_iterations"], algorithm=n["gas_algorithm"],
-            correctors=n["gas_piso_correctors"])
+            correctors=n["gas_piso_correctors"], pressure_solver=n["gas_pressure_solver"])
         self.substeps, self.substeps_rule = choose_substeps(scene, dem_dt)
         self.dt = self.substeps * dem_dt
         self.law = DRAG_LAWS.index(g["drag"])

@@ -294,3 +294,32 @@ def test_the_gas_step_with_multigrid_agrees_with_the_banded_one():
             for key in ("p", "ux", "uy"):
                 span = np.ptp(banded[key])
                 assert np.abs(multi[key] - banded[key]).max() <= tol * span, (label, name, key)
+
+
+def test_the_scene_knob_picks_the_p_solver():
+    """numerics.gas_pressure_solver reaches the gas steps of a run: a small bed stepped 6 gas steps
+    with "multigrid" ends on a gas pressure within 1e-8 of its range of the banded run's, yet not the
+    same bits (each p' solve stops at |r| <= 1e-10 |b'|, the banded one is exact to rounding); a bad
+    value is refused with the choices named."""
+    from fluidsweep.engine import Simulation
+    from fluidsweep.scene import Scene, SceneError
+
+    def bed(solver):
+        return Scene.from_dict({
+            "name": "mg-knob", "domain": {"width": 0.012, "height": 0.06, "thickness": 0.001},
+            "particles": {"count": 40}, "gas": {"cells": [4, 20], "inlet_velocity": 0.8},
+            "numerics": {"stiffness_scale": 1e-3, "gas_substeps": 20, "gas_pressure_solver": solver},
+            "run": {"duration": 0.01}})
+
+    p = {}
+    for solver in ("banded", "multigrid"):
+        sim = Simulation(bed(solver))
+        assert sim.gas.controls.pressure_solver == solver
+        sim.advance(100)
+        assert sim.gas.state.steps == 6  # one at the gas start, then one every 20 DEM steps
+        p[solver] = sim.gas.state.p
+    span = np.ptp(p["banded"])
+    assert not np.array_equal(p["multigrid"], p["banded"])
+    assert np.abs(p["multigrid"] - p["banded"]).max() <= 1e-8 * span
+    with pytest.raises(SceneError, match="'banded', 'multigrid'"):
+        bed("jacobi")
