@@ -44,6 +44,10 @@ KINDS = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particl
 # class); stated, not measured here.
 BANDWIDTH = 10e9
 LATENCY = 2e-6
+# CG iterations per p' solve of the multigrid in the projection: 12 to 19 measured on bed-like
+# systems from 10 x 64 to 66 x 400 cells, independent of the column height
+# (tests/verification/test_multigrid.py)
+MG_ITERATIONS = 15
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -111,13 +115,14 @@ def bed_slabs(bed: Path) -> int:
     return max(1, int(np.quantile(state.x[:, 1], 0.99) // ghost_range))
 
 
-def measure(bed: Path, k: int, steps: int, warmup: int, result: Path) -> dict:
-    mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result])
+def measure(bed: Path, k: int, steps: int, warmup: int, result: Path, solver: str = "") -> dict:
+    mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result, solver])
     return json.loads(result.read_text())
 
 
-def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
-    """Under mpiexec: continue the bed's run, time `steps` steps, count the bytes sent."""
+def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "") -> None:
+    """Under mpiexec: continue the bed's run (with numerics.gas_pressure_solver = `solver` where
+    given), time `steps` steps, count the bytes sent."""
     from fluidsweep.engine import Simulation
     from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint
     from fluidsweep.parallel.comm import world
@@ -125,6 +130,8 @@ def worker(bed: Path, steps: int, warmup: int, result: Path) -> None:
 
     comm = world()
     scene = Scene.from_toml(bed / "scene.toml")
+    if solver:
+        scene = Scene.from_dict(scene.to_dict(), {"numerics.gas_pressure_solver": solver})
     state, _ = read_checkpoint(bed / "checkpoint.h5")
     gas = read_gas_checkpoint(bed / "checkpoint.h5")
     if comm.size > 1:
@@ -283,22 +290,55 @@ def dem_main(args, out: Path) -> list[dict]:
     return rows
 
 
+def multigrid_solve(m: dict, ranks: int, grid: float) -> tuple[float, float, float]:
+    """The split multigrid's p' solves (`gas.mg_slabs`) per DEM step on one rank of `ranks`, for the
+    bed's grid `grid` times taller: (seconds of work, messages, bytes received; none on one rank).
+    From the 1-rank time of its solves (`m["solve_mg_s"]`), MG_ITERATIONS CG iterations per solve
+    and the levels the slabs split (each rank at least 2 rows of a split level; the rest gathered):
+    - work: the split levels divide over the gas slabs (two cell rows each at least); every rank
+      repeats the gathered bottom, about n_D / ny of the serial work (n_D its top rows);
+    - messages per CG iteration: 5 halo refreshes per split level (after each of the four smoothing
+      colours and of the residual; two messages each) and 5 gathers (the bottom's rhs, the per-row
+      sums of (d, A d), |r|^2, the mean of z and (r, z)), each gather log2 K messages deep;
+    - bytes per CG iteration: a halo row of nx each side per refresh, n_D x nx of the bottom, and
+      ny per-row partial sums per global sum (the bit-for-bit contract: the row-ordered sum of
+      the serial solve, not one Allreduce'd double), plus the SIMPLE gather without the p' system
+      (5 of its 3 nx + 6 values per row, of the banded run's "gas solve" bytes)."""
+    nx, ny = m["nx"], m["ny"] * grid
+    k = min(ranks, ny / 2)
+    rows, split = ny / k, 0
+    while rows >= 2 and ny / 2**split > 2:  # mg_slabs.MIN_ROWS; coarse levels down to 2 rows
+        rows, split = rows / 2, split + 1
+    bottom = ny / 2**split
+    work = m["solve_mg_s"] * grid * (1 / k + bottom / ny)
+    if ranks == 1:
+        return work, 0.0, 0.0
+    solves = m["iterations"] / m["substeps"]
+    depth = math.log2(ranks)
+    messages = solves * MG_ITERATIONS * (10 * split + 5 * depth)
+    received = solves * MG_ITERATIONS * 8 * (10 * split * nx + bottom * nx + 4 * ny)
+    received += m["gas solve"] * grid * 5 / (3 * nx + 6)
+    return work, messages, received
+
+
 def project(m: dict, ranks: int, n_per_rank: int, max_slabs: int, rows_max: int) -> list[dict]:
     """Time per step on `ranks` ranks, strong (this bed) and weak (n_per_rank per rank, the bed K
     times taller and its grid with it), from the 1-rank times of the particle part, the gas's slab
-    work and its global pressure solve, and the bytes an interior rank received per step at the
-    largest K measured (`m`), on the stated network (BANDWIDTH, LATENCY):
+    work and its p' solves (banded and multigrid), and the bytes an interior rank received per
+    step at the largest K measured (`m`), on the stated network (BANDWIDTH, LATENCY), one row per
+    p' solver:
 
     - particle part: divides over the slabs, at most `max_slabs` (a slab is at least the ghost
       range wide); ghost, list and migration bytes per rank do not depend on K;
     - gas slab work: divides over at most `rows_max` slabs (two cell rows each); the particles a
       gas slab receives scale with the particles per rank;
-    - the global p' solve: every rank solves the whole system (its cost grows with the grid's
+    - the banded p' solve: every rank solves the whole system (its cost grows with the grid's
       height), and every rank receives the whole system each SIMPLE iteration and the whole fields
       each gas step (bytes that grow with the grid);
+    - the multigrid p' solve: `multigrid_solve`;
     - messages per step: 2 ghost shifts (a message each way) and the step loop's one reduction
       (tree depth log2 K) every step, and per gas step K (particles) plus per SIMPLE iteration 17
-      halo exchanges and one gather."""
+      halo exchanges and one gather, and the multigrid's own."""
     rows = []
     n, k_meas = m["n"], m["ranks_measured"]
     for mode, total_n in (("strong", n), ("weak", n_per_rank * ranks)):
@@ -309,20 +349,22 @@ def project(m: dict, ranks: int, n_per_rank: int, max_slabs: int, rows_max: int)
         else:
             particle = m["particle_s"] / min(ranks, max_slabs)
         slab_work = m["gas_slab_s"] * grid / min(ranks, rows_max * grid)
-        solve = m["solve_s"] * grid
         dem_bytes = m["ghost refresh"] + m["ghost lists"] + m["migration"]
-        gas_bytes = (m["gas particles"] * per_rank / (n / k_meas)
-                     + (m["gas solve"] + m["gas fields"]) * grid)
+        gas_bytes = m["gas particles"] * per_rank / (n / k_meas) + m["gas fields"] * grid
         per_gas_step = ranks + m["iterations"] * (17 + math.log2(ranks))
         messages = 4 + math.log2(ranks) + per_gas_step / m["substeps"]
-        comm = LATENCY * messages + (dem_bytes + gas_bytes) / BANDWIDTH
-        ideal = (m["particle_s"] + m["gas_slab_s"] + m["solve_s"]) * grid / ranks
         dem_comm = LATENCY * (4 + math.log2(ranks)) + dem_bytes / BANDWIDTH
-        rows.append({"ranks": ranks, "mode": mode, "particles": int(total_n),
-                     "particle ms": 1e3 * particle, "gas slab ms": 1e3 * slab_work,
-                     "p' solve ms": 1e3 * solve, "comm ms": 1e3 * comm,
-                     "efficiency": ideal / (particle + slab_work + solve + comm),
-                     "DEM-only efficiency": m["particle_s"] * grid / ranks / (particle + dem_comm)})
+        mg_work, mg_messages, mg_bytes = multigrid_solve(m, ranks, grid)
+        for solver, solve, more_messages, solve_bytes, serial in (
+                ("banded", m["solve_s"] * grid, 0.0, m["gas solve"] * grid, m["solve_s"]),
+                ("multigrid", mg_work, mg_messages, mg_bytes, m["solve_mg_s"])):
+            comm = LATENCY * (messages + more_messages) + (dem_bytes + gas_bytes + solve_bytes) / BANDWIDTH
+            ideal = (m["particle_s"] + m["gas_slab_s"] + serial) * grid / ranks
+            rows.append({"ranks": ranks, "mode": mode, "p' solver": solver, "particles": int(total_n),
+                         "particle ms": 1e3 * particle, "gas slab ms": 1e3 * slab_work,
+                         "p' solve ms": 1e3 * solve, "comm ms": 1e3 * comm,
+                         "efficiency": ideal / (particle + slab_work + solve + comm),
+                         "DEM-only efficiency": m["particle_s"] * grid / ranks / (particle + dem_comm)})
     return rows
 
 
@@ -396,14 +438,18 @@ def coupled_main(args, out: Path) -> list[str]:
 
     scene = Scene.from_toml(bed / "scene.toml")
     # The compiled gas step times its p' solves (StepReport.solve_seconds); with the banded solve
-    # every rank of two solves the whole gathered system, the serial solve.
+    # every rank of two solves the whole gathered system, the serial solve. The multigrid's: one
+    # more 1-rank run with numerics.gas_pressure_solver = "multigrid".
     s1 = statistics.median(solve[1])
+    m = measure(bed, 1, steps, warmup, work / "solve-multigrid.json", "multigrid")
+    nx, ny = scene["gas"]["cells"]
     model = {kind: last[f"{kind} B/step (max)"] for kind in KINDS} | {
         "n": n, "ranks_measured": last["ranks"], "particle_s": d1, "gas_slab_s": t1 - d1 - s1,
-        "solve_s": s1, "substeps": scene["numerics"]["gas_substeps"],
+        "solve_s": s1, "solve_mg_s": m["solve_seconds"] / m["steps"], "nx": nx, "ny": ny,
+        "substeps": scene["numerics"]["gas_substeps"],
         "iterations": json.loads((bed / "summary.json").read_text())["gas_iterations_per_step"] or 0}
     projection = [row for k in (64, 512)
-                  for row in project(model, k, n // 2, bed_slabs(bed), scene["gas"]["cells"][1] // 2)]
+                  for row in project(model, k, n // 2, bed_slabs(bed), ny // 2)]
     write_csv(out / "strong.csv", strong)
     write_csv(out / "bytes.csv", volume_rows)
     write_csv(out / "projection.csv", projection)
@@ -417,4 +463,4 @@ if __name__ == "__main__":
         dem_worker(Path(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), sys.argv[6],
                    Path(sys.argv[7]))
     else:
-        worker(Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4]))
+        worker(Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4]), *sys.argv[5:])

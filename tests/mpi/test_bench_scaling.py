@@ -37,4 +37,7 @@ def test_quick_scaling_bench(tmp_path, mpirun):
         # after each gas step a rank receives only the rows its particles sample, not the whole
         # grid's five fields (the exact rows: tests/mpi/test_parallel_gas.py)
         assert 0 < row["gas fields B/step (mean)"] * steps < 0.5 * row["gas steps"] * 8 * whole
+    projection = pd.read_csv(tmp_path / "projection.csv")
+    assert sorted(set(projection["p' solver"])) == ["banded", "multigrid"]
+    assert (projection["p' solve ms"] > 0).all()
     assert (tmp_path / "scaling.md").read_text().count("## ") == 4
