@@ -149,11 +149,11 @@ def _smooth(h, level, first, nu, stats):
     """nu zebra sweeps of level `level`, colours `first` then 1 - first, a halo refresh after each."""
     slabs, cxs, cys, cps, invs, _, xs, bs, _, work, _, _ = h
     F, x, none = slabs[level], xs[level], work[6]
+    cx, cy, cp, inv, b = cxs[level], cys[level], cps[level], invs[level], bs[level]
     err = 0
     for _ in range(nu):
         for colour in (first, 1 - first):
-            mg.smooth_colour(cxs[level], cys[level], cps[level], invs[level], x, bs[level],
-                             (colour + F.off) & 1, F.lo, F.lo + F.n)
+            mg.smooth_colour(cx, cy, cp, inv, x, b, (colour + F.off) & 1, F.lo, F.lo + F.n)
             err |= refresh(F, x, none, none, none, stats)
     return err
 

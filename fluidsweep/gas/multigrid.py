@@ -80,6 +80,7 @@ LINEAR = 1  # linear prolongation in y, its transpose as restriction
 
 RTOL = 1e-10
 MAX_ITER = 100
+LINES = 8  # rows of one colour whose line solves `smooth_colour` interleaves
 
 
 # --- row-ordered global sums ---------------------------------------------------------------------
@@ -182,21 +183,25 @@ def line_factors(cx, cy, cp, inv, j0, j1):
 @njit(cache=True, error_model="numpy")
 def smooth_colour(cx, cy, cp, inv, x, b, colour, j0, j1):
     """One zebra colour of x-line Gauss-Seidel: every row j0 <= j < j1 with j % 2 == colour solved
-    exactly in i with the rows j-1 and j+1 held at their current values."""
+    exactly in i with the rows j-1 and j+1 held at their current values. The rows of a colour are
+    independent: LINES of them go through each step of the recurrences together (the same operations
+    per row as one at a time, so the same bits), so that their dependent chains overlap."""
     ny, nx = x.shape
     start = j0 + ((j0 + colour) & 1)
-    for j in range(start, j1, 2):
-        prev = 0.0
+    for first in range(start, j1, 2 * LINES):
+        last = min(j1, first + 2 * LINES)
         for i in range(nx):  # forward: d'_i = (d_i + c_x[j,i] d'_{i-1}) / pivot_i
-            d = b[j, i]
-            if j > 0:
-                d += cy[j, i] * x[j - 1, i]
-            if j + 1 < ny:
-                d += cy[j + 1, i] * x[j + 1, i]
-            prev = (d + cx[j, i] * prev) * inv[j, i]
-            x[j, i] = prev
+            for j in range(first, last, 2):
+                d = b[j, i]
+                if j > 0:
+                    d += cy[j, i] * x[j - 1, i]
+                if j + 1 < ny:
+                    d += cy[j + 1, i] * x[j + 1, i]
+                prev = x[j, i - 1] if i > 0 else 0.0
+                x[j, i] = (d + cx[j, i] * prev) * inv[j, i]
         for i in range(nx - 2, -1, -1):  # back: x_i = d'_i - cp_i x_{i+1}
-            x[j, i] -= cp[j, i] * x[j, i + 1]
+            for j in range(first, last, 2):
+                x[j, i] -= cp[j, i] * x[j, i + 1]
 
 
 @njit(cache=True, error_model="numpy")
