@@ -6,9 +6,10 @@ communicator is a clone of COMM_WORLD, so that fluidsweep's messages cannot meet
 `SerialComm` stands in with the same methods for one rank.
 
 Only the methods here talk to MPI: arrays go through the buffer interface (no pickling) on the
-per-step paths (`max_`, `sum_`, `shift`), objects through pickle on the rare ones (rebuilds,
-output). Reductions are done in a fixed order (`gather` to rank 0, combine in rank order,
-broadcast), so every rank holds the same bits whatever MPI's own reduction tree does.
+per-step paths (`max_`, `sum_`, `shift`) and at list builds (`neighbour_blocks`, `exchange`),
+objects through pickle on the rare ones (outputs, the gas's particles). Reductions are done in a
+fixed order (`gather` to rank 0, combine in rank order, broadcast), so every rank holds the same
+bits whatever MPI's own reduction tree does.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 # Environment variables by which launchers (MPICH/Intel hydra and PMI-2 srun; Open MPI) announce
 # the number of ranks; a PMIx launch announces itself by PMIX_RANK.
 SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE")
+BLOCK_TAG = 23  # the list builds' messages (the step loop's refresh has native.TAG)
 
 
 def launched_by_mpi() -> bool:
@@ -80,8 +82,16 @@ class SerialComm:
     def shift(self, to_left, to_right, from_left, from_right, kind: str = "ghost refresh") -> None:
         """No neighbours: nothing arrives."""
 
-    def sendrecv_neighbours(self, to_left, to_right):
-        return None, None
+    def neighbour_blocks(self, to_left: np.ndarray, to_right: np.ndarray, kind: str = "ghost lists"):
+        """No neighbours: empty blocks arrive."""
+        return np.empty((0, to_left.shape[1])), np.empty((0, to_right.shape[1]))
+
+    def alltoall_counts(self, counts: np.ndarray) -> np.ndarray:
+        return np.array(counts)
+
+    def exchange(self, send: dict, sizes: dict, kind: str = "migration") -> dict:
+        """One rank: nothing is ever sent elsewhere."""
+        return {}
 
     def abort(self, code: int = 1) -> None:
         sys.exit(code)
@@ -191,12 +201,43 @@ class MpiComm:
         self._count(kind, from_left if self.left != self._mpi.PROC_NULL else None,
                     from_right if self.right != self._mpi.PROC_NULL else None)
 
-    def sendrecv_neighbours(self, to_left, to_right):
-        """Objects to both neighbours; returns (from the left, from the right), None at the ends."""
-        from_left = self.comm.sendrecv(to_right, dest=self.right, source=self.left)
-        from_right = self.comm.sendrecv(to_left, dest=self.left, source=self.right)
-        self._count("ghost lists", from_left, from_right)
+    def _both_ways(self, to_left, to_right, from_left, from_right) -> None:
+        """to_right arrives as the right neighbour's from_left and to_left as the left's from_right,
+        both directions at once (non-blocking: one round trip)."""
+        c, tag = self.comm, BLOCK_TAG
+        self._mpi.Request.Waitall([c.Irecv(from_left, source=self.left, tag=tag),
+                                   c.Irecv(from_right, source=self.right, tag=tag),
+                                   c.Isend(to_right, dest=self.right, tag=tag),
+                                   c.Isend(to_left, dest=self.left, tag=tag)])
+
+    def neighbour_blocks(self, to_left: np.ndarray, to_right: np.ndarray, kind: str = "ghost lists"):
+        """Float blocks of rows (the same columns on every rank) to both neighbours, their row
+        counts first; returns (from the left, from the right), empty at the ends."""
+        sent = np.array([len(to_left), len(to_right)], dtype=np.int64)
+        got = np.zeros(2, dtype=np.int64)  # rows from the left, from the right
+        self._both_ways(sent[0:1], sent[1:2], got[0:1], got[1:2])
+        from_left, from_right = np.empty((got[0], to_right.shape[1])), np.empty((got[1], to_left.shape[1]))
+        self._both_ways(np.ascontiguousarray(to_left), np.ascontiguousarray(to_right), from_left, from_right)
+        self._count(kind, got, from_left, from_right)
         return from_left, from_right
+
+    def alltoall_counts(self, counts: np.ndarray) -> np.ndarray:
+        """counts[r] (a row of int64) goes to rank r; returns the rows each rank sent here, in rank order."""
+        send = np.ascontiguousarray(counts, dtype=np.int64)
+        out = np.empty_like(send)
+        self.comm.Alltoall(send, out)
+        self._count("migration", out)
+        return out
+
+    def exchange(self, send: dict, sizes: dict, kind: str = "migration") -> dict:
+        """Float arrays send[r] to rank r, and sizes[r] floats from each rank r (point to point, as
+        the counts agreed by `alltoall_counts` say); returns {r: what rank r sent}."""
+        got = {r: np.empty(n) for r, n in sizes.items()}
+        c = self.comm
+        self._mpi.Request.Waitall([c.Irecv(buf, source=r, tag=BLOCK_TAG) for r, buf in got.items()]
+                                  + [c.Isend(buf, dest=r, tag=BLOCK_TAG) for r, buf in send.items()])
+        self._count(kind, *got.values())
+        return got
 
     def abort(self, code: int = 1) -> None:
         self.comm.Abort(code)

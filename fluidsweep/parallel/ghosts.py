@@ -8,6 +8,11 @@ slab to its new owner with all its state and its pair history, may move the face
 exchanges the ghosts and searches the pair list again, and sets up the `slab_step.Halo` by which
 the compiled step loop writes the owners' x, v, w into their ghosts between builds (and, with a
 conserved liquid, their liquid: the ghosts then carry it too).
+
+The builds' messages are flat float64 arrays (`pack`: one row a particle, its fields side by
+side; ids and colours are exact as floats below 2**53), sent through MPI's buffer interface after
+their sizes (no pickles): the ghosts to the two neighbours, the migrants with the history rows of
+their pairs (each key's int64 bits carried as a float64) to their new owners.
 """
 
 from __future__ import annotations
@@ -25,6 +30,33 @@ OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x
                 "gas_drag", "liquid", "liquid_deficit", "wall_bridge")
 GHOST_FIELDS = ("ids", "x", "v", "w", "radius", "mass")
 FILM_FIELDS = GHOST_FIELDS + ("liquid",)  # the ghosts' fields with a conserved liquid
+
+
+def row_width(arrays: dict, names) -> int:
+    """Columns of a packed row of the fields `names` (each field's values per particle)."""
+    return sum(int(np.prod(arrays[name].shape[1:], dtype=np.int64)) for name in names)
+
+
+def pack(arrays: dict, names, rows: np.ndarray) -> np.ndarray:
+    """The fields `names` of particles `rows` as one float64 block, a row a particle."""
+    block = np.empty((len(rows), row_width(arrays, names)))
+    col = 0
+    for name in names:
+        width = int(np.prod(arrays[name].shape[1:], dtype=np.int64))
+        block[:, col:col + width] = arrays[name][rows].reshape(len(rows), width)
+        col += width
+    return block
+
+
+def unpack(block: np.ndarray, names, like: dict) -> dict:
+    """The fields of a `pack`ed block, with the dtypes and shapes of the arrays in `like`."""
+    out, col = {}, 0
+    for name in names:
+        shape = like[name].shape[1:]
+        width = int(np.prod(shape, dtype=np.int64))
+        out[name] = block[:, col:col + width].astype(like[name].dtype).reshape((len(block),) + shape)
+        col += width
+    return out
 
 
 class SlabParticles:
@@ -64,12 +96,11 @@ class SlabParticles:
         self.send_left = np.empty(0, np.int64) if first else np.nonzero(coord < lo_face + self.ghost_range)[0]
         self.send_right = (np.empty(0, np.int64) if last
                            else np.nonzero(coord >= hi_face - self.ghost_range)[0])
-        from_left, from_right = comm.sendrecv_neighbours(self._ghost_data(self.send_left),
-                                                         self._ghost_data(self.send_right))
-        ghosts = [g for g in (from_left, from_right) if g is not None]
-        self.n_from_left = len(from_left["ids"]) if from_left is not None else 0
-        self.n_from_right = len(from_right["ids"]) if from_right is not None else 0
-        self.all = {name: np.ascontiguousarray(np.concatenate([L[name][:no]] + [g[name] for g in ghosts]))
+        from_left, from_right = comm.neighbour_blocks(pack(L, self.ghost_fields, self.send_left),
+                                                      pack(L, self.ghost_fields, self.send_right))
+        self.n_from_left, self.n_from_right = len(from_left), len(from_right)
+        ghosts = [unpack(g, self.ghost_fields, L) for g in (from_left, from_right)]
+        self.all = {name: np.concatenate([L[name][:no]] + [g[name] for g in ghosts])
                     for name in self.ghost_fields}
         a = self.all
         n_all = len(a["ids"])
@@ -98,9 +129,6 @@ class SlabParticles:
                                    self.inv_mass, self.inv_inertia, self.wall_hist, L["x_build"])
         self.lists = Lists(self.pairs, self.hist, self.wall_list)
 
-    def _ghost_data(self, rows):
-        return {name: self.loc[name][rows] for name in self.ghost_fields}
-
     def sync_owned(self) -> None:
         """Copy the step arrays of the owned particles back into `loc` (their home between builds)."""
         if self.all is None:
@@ -114,26 +142,44 @@ class SlabParticles:
 
     def _migrate(self, keys, table):
         """Send each owned particle that left the slab, with the history of all its pairs, to the
-        rank that owns its position now; returns the merged history table."""
+        rank that owns its position now; returns the merged history table.
+
+        The counts (particles, history rows) go to every rank first (`alltoall_counts`); each
+        message is then the particles' packed rows, the keys' bits and the history rows."""
         L, comm, n_ids = self.loc, self.comm, self.stepping.n_ids
         dest = self.slabs.owner(L["x"][:, self.slabs.axis])
-        stay = dest == comm.rank
-        outgoing = [None] * comm.size
+        leaving = np.nonzero(dest != comm.rank)[0]
+        counts = np.zeros((comm.size, 2), dtype=np.int64)
+        send = {}
         first_id, second_id = keys // n_ids, keys % n_ids
-        for r in np.unique(dest[~stay]):
-            sel = dest == r
+        for r in np.unique(dest[leaving]):
+            sel = leaving[dest[leaving] == r]
             moving = L["ids"][sel]
-            rows = np.isin(first_id, moving) | np.isin(second_id, moving)
-            outgoing[r] = ({name: L[name][sel] for name in OWNED_FIELDS}, keys[rows], table[rows])
-        incoming = [m for m in comm.alltoall(outgoing) if m is not None]
-        if not incoming and stay.all():  # nothing moves here
+            rows = np.nonzero(np.isin(first_id, moving) | np.isin(second_id, moving))[0]
+            counts[r] = len(sel), len(rows)
+            send[int(r)] = np.concatenate((pack(L, OWNED_FIELDS, sel).ravel(), keys[rows].view(np.float64),
+                                           table[rows].ravel()))
+        arriving = comm.alltoall_counts(counts)
+        width, hist_width = row_width(L, OWNED_FIELDS), table.shape[1]
+        sizes = {r: int(n * width + h * (1 + hist_width)) for r, (n, h) in enumerate(arriving) if n}
+        if not sizes and not len(leaving):  # nothing moves here
             return keys, table
-        self.loc = {name: np.concatenate([L[name][stay]] + [m[0][name] for m in incoming])
+        got = comm.exchange(send, sizes)
+        parts, new_keys, new_rows = [], [keys], [table]
+        for r in sorted(got):
+            n, h = arriving[r]
+            message = got[r]
+            parts.append(unpack(message[:n * width].reshape(n, width), OWNED_FIELDS, L))
+            new_keys.append(message[n * width:n * width + h].view(np.int64))
+            new_rows.append(message[n * width + h:].reshape(h, hist_width))
+        stay = np.ones(len(dest), dtype=bool)
+        stay[leaving] = False
+        self.loc = {name: np.concatenate([L[name][stay]] + [part[name] for part in parts])
                     for name in OWNED_FIELDS}
         self.n_own = len(self.loc["ids"])
-        if incoming:
-            keys = np.concatenate([keys] + [m[1] for m in incoming])
-            table = np.concatenate([table] + [m[2] for m in incoming])
+        if parts:
+            keys = np.concatenate(new_keys)
+            table = np.concatenate(new_rows)
             keys, first = np.unique(keys, return_index=True)  # a pair two ranks held: same bits
             table = table[first]
         return keys, np.ascontiguousarray(table)

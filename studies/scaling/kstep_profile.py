@@ -189,8 +189,10 @@ def worker(mode, positions, youngs, dt, warmup, steps, result):
         timed(S, "build", builds, "build")
         for name in ("sync_owned", "_migrate", "_rebalance_if_needed"):
             timed(S, name, builds)
-        timed(type(comm), "sendrecv_neighbours", builds, "ghost exchange")
-        for name in ("build_pairs", "carry_table", "history_table"):
+        timed(type(comm), "neighbour_blocks", builds, "ghost exchange")
+        timed(type(comm), "alltoall_counts", builds, "migration counts")
+        timed(type(comm), "exchange", builds, "migration exchange")
+        for name in ("build_pairs", "carry_table", "history_table", "pack", "unpack"):
             timed(ghosts, name, builds)
         timed(ghosts.forces, "wall_candidates", builds)
     sim = make_sim(mode, positions, youngs, dt, comm)
