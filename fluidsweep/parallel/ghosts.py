@@ -17,6 +17,8 @@ their pairs (each key's int64 bits carried as a float64) to their new owners.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fluidsweep.dem import forces
@@ -34,7 +36,7 @@ FILM_FIELDS = GHOST_FIELDS + ("liquid",)  # the ghosts' fields with a conserved 
 
 def row_width(arrays: dict, names) -> int:
     """Columns of a packed row of the fields `names` (each field's values per particle)."""
-    return sum(int(np.prod(arrays[name].shape[1:], dtype=np.int64)) for name in names)
+    return sum(math.prod(arrays[name].shape[1:]) for name in names)
 
 
 def pack(arrays: dict, names, rows: np.ndarray) -> np.ndarray:
@@ -42,7 +44,7 @@ def pack(arrays: dict, names, rows: np.ndarray) -> np.ndarray:
     block = np.empty((len(rows), row_width(arrays, names)))
     col = 0
     for name in names:
-        width = int(np.prod(arrays[name].shape[1:], dtype=np.int64))
+        width = math.prod(arrays[name].shape[1:])
         block[:, col:col + width] = arrays[name][rows].reshape(len(rows), width)
         col += width
     return block
@@ -53,7 +55,7 @@ def unpack(block: np.ndarray, names, like: dict) -> dict:
     out, col = {}, 0
     for name in names:
         shape = like[name].shape[1:]
-        width = int(np.prod(shape, dtype=np.int64))
+        width = math.prod(shape)
         out[name] = block[:, col:col + width].astype(like[name].dtype).reshape((len(block),) + shape)
         col += width
     return out
