@@ -201,25 +201,22 @@ class MpiComm:
         self._count(kind, from_left if self.left != self._mpi.PROC_NULL else None,
                     from_right if self.right != self._mpi.PROC_NULL else None)
 
-    def _both_ways(self, to_left, to_right, from_left, from_right) -> None:
-        """to_right arrives as the right neighbour's from_left and to_left as the left's from_right,
-        both directions at once (non-blocking: one round trip)."""
-        c, tag = self.comm, BLOCK_TAG
-        self._mpi.Request.Waitall([c.Irecv(from_left, source=self.left, tag=tag),
-                                   c.Irecv(from_right, source=self.right, tag=tag),
-                                   c.Isend(to_right, dest=self.right, tag=tag),
-                                   c.Isend(to_left, dest=self.left, tag=tag)])
-
     def neighbour_blocks(self, to_left: np.ndarray, to_right: np.ndarray, kind: str = "ghost lists"):
-        """Float blocks of rows (the same columns on every rank) to both neighbours, their row
-        counts first; returns (from the left, from the right), empty at the ends."""
-        sent = np.array([len(to_left), len(to_right)], dtype=np.int64)
-        got = np.zeros(2, dtype=np.int64)  # rows from the left, from the right
-        self._both_ways(sent[0:1], sent[1:2], got[0:1], got[1:2])
-        from_left, from_right = np.empty((got[0], to_right.shape[1])), np.empty((got[1], to_left.shape[1]))
-        self._both_ways(np.ascontiguousarray(to_left), np.ascontiguousarray(to_right), from_left, from_right)
-        self._count(kind, got, from_left, from_right)
-        return from_left, from_right
+        """Float blocks of rows (the same columns on every rank) to both neighbours; returns (from
+        the left, from the right), empty at the ends. A block's size is read from its message (a
+        matched probe), so the exchange is one round trip."""
+        mpi, c, width = self._mpi, self.comm, to_left.shape[1]
+        sends = [c.Isend(np.ascontiguousarray(to_right), dest=self.right, tag=BLOCK_TAG),
+                 c.Isend(np.ascontiguousarray(to_left), dest=self.left, tag=BLOCK_TAG)]
+        blocks = []
+        for source in (self.left, self.right):
+            status = mpi.Status()
+            message = c.Mprobe(source=source, tag=BLOCK_TAG, status=status)
+            blocks.append(np.empty((status.Get_count(mpi.DOUBLE) // width, width)))
+            message.Recv(blocks[-1])
+        mpi.Request.Waitall(sends)
+        self._count(kind, *blocks)
+        return blocks[0], blocks[1]
 
     def alltoall_counts(self, counts: np.ndarray) -> np.ndarray:
         """counts[r] (a row of int64) goes to rank r; returns the rows each rank sent here, in rank order."""
