@@ -118,7 +118,7 @@ def run_liggghts(
     if exe is None:
         raise RuntimeError("LIGGGHTS not found on PATH (Debian: apt-get install -y liggghts)")
     decks = deck_dir()
-    workdir = Path(workdir)
+    workdir = Path(workdir).resolve()  # LIGGGHTS runs in it: a relative -log path would miss
     workdir.mkdir(parents=True, exist_ok=True)
     for f in decks.glob("in.*"):
         shutil.copyfile(f, workdir / f.name)
