@@ -165,7 +165,7 @@ def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "") -
     comm.max_(np.zeros(1))
     seconds = time.perf_counter() - t0
     sent = comm.gather({kind: comm.received.get(kind, 0) for kind in KINDS}
-                       | {"n_own": getattr(sim, "n_own", state.n)})
+                       | {"n_own": sim.slab.n_own if comm.size > 1 else state.n})
     if comm.root:
         result.write_text(json.dumps({"ranks": comm.size, "steps": steps, "seconds": seconds,
                                       "gas_seconds": gas_seconds[0], "solve_seconds": gas_seconds[1],

@@ -24,6 +24,9 @@ def test_quick_scaling_bench(tmp_path, mpirun):
     whole = 3 * nx * ny + ny * (nx + 1) + (ny + 1) * nx  # p, eps, eps_old; u_x; u_y
     for k in (2, 3):
         row = volume.loc[k]
+        # the bed's 600 spheres split over the slabs, none of them owning all
+        lo, hi = (int(n) for n in row["owned (min-max)"].split("-"))
+        assert 0 < lo <= hi < 600 and lo * k <= 600 <= hi * k
         assert row["ghost refresh B/step (max)"] > 0 and row["gas particles B/step (max)"] > 0
         # reductions received: the step loop's (3 doubles: the worst overlap, the next drift's
         # displacement and box check), one a step and one each time it is entered (after a gas
