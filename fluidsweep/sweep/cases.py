@@ -104,8 +104,16 @@ def run_subprocess(task: Task) -> dict:
     in the caller's process group, so Ctrl-C or a kill of the study's group stops running cases too.
     On timeout it gets SIGTERM (an MPI launcher passes it on to its ranks), then SIGKILL after
     KILL_GRACE_S.
+
+    A case already complete (`is_complete`) is not run again: Dask runs a task a second time when
+    the worker that held its result is lost (a worker killed, or paused past its heartbeat), and a
+    rerun would overwrite the finished case's results while it ran.
     """
     start = time.perf_counter()
+    if is_complete(Path(task.directory), task.case_id, task.ranks):
+        with open(task.log, "a") as log:
+            log.write(f"# attempt {task.attempt}: complete already, not run again\n")
+        return outcome(task, OK, None, 0, start)
     try:
         command = task.command()
     except RuntimeError as exc:  # no MPI launcher on this worker: the error says what to install

@@ -100,3 +100,20 @@ def test_a_checkpoint_of_another_scene_hash_starts_afresh(killed):
     done = json.loads((work / "summary.json").read_text())
     assert done["status"] == "ok" and done["resumed_from_s"] == []
     same_end(work, full)
+
+
+def test_a_complete_case_is_not_run_again(killed):
+    """A task run a second time (Dask recomputes a result lost with its worker) keeps the finished
+    case as it is: its summary, time series and checkpoint untouched, no subprocess started."""
+    directory, task, full = killed
+    work = directory.parent / "complete"
+    shutil.copytree(full, work)
+    task = cs.Task(task.case_id, str(work))
+    assert cs.is_complete(work, task.case_id)
+    before = {name: (work / name).read_bytes() for name in ("summary.json", "timeseries.parquet",
+                                                            "checkpoint.h5")}
+    outcome = cs.run_subprocess(task)
+    assert outcome["status"] == cs.OK and outcome["returncode"] == 0
+    assert {name: (work / name).read_bytes() for name in before} == before
+    assert (work / "run.log").read_text().endswith("complete already, not run again\n")
+
