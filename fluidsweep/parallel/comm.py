@@ -6,10 +6,10 @@ communicator is a clone of COMM_WORLD, so that fluidsweep's messages cannot meet
 `SerialComm` stands in with the same methods for one rank.
 
 Only the methods here talk to MPI: arrays go through the buffer interface (no pickling) on the
-per-step paths (`max_`, `sum_`, `shift`) and at list builds (`neighbour_blocks`, `exchange`),
-objects through pickle on the rare ones (outputs, the gas's particles). Reductions are done in a
-fixed order (`gather` to rank 0, combine in rank order, broadcast), so every rank holds the same
-bits whatever MPI's own reduction tree does.
+per-step paths (`max_`, `sum_`, `shift`), at list builds (`neighbour_blocks`, `exchange`) and in
+the gas coupling (`exchange`), objects through pickle on the rare ones (outputs, failures).
+Reductions are done in a fixed order (`gather` to rank 0, combine in rank order, broadcast), so
+every rank holds the same bits whatever MPI's own reduction tree does.
 """
 
 from __future__ import annotations
@@ -70,9 +70,6 @@ class SerialComm:
     def bcast(self, obj):
         return obj
 
-    def alltoall(self, objs: list, kind: str = "migration") -> list:
-        return list(objs)
-
     def allgatherv(self, send: np.ndarray, counts: list, kind: str = "gas fields") -> np.ndarray:
         return np.array(send, dtype=float)
 
@@ -86,7 +83,7 @@ class SerialComm:
         """No neighbours: empty blocks arrive."""
         return np.empty((0, to_left.shape[1])), np.empty((0, to_right.shape[1]))
 
-    def alltoall_counts(self, counts: np.ndarray) -> np.ndarray:
+    def alltoall_counts(self, counts: np.ndarray, kind: str = "migration") -> np.ndarray:
         return np.array(counts)
 
     def exchange(self, send: dict, sizes: dict, kind: str = "migration") -> dict:
@@ -187,12 +184,6 @@ class MpiComm:
         self._count("output", out)
         return out
 
-    def alltoall(self, objs: list, kind: str = "migration") -> list:
-        """objs[r] goes to rank r; returns what each rank sent here, in rank order."""
-        out = self.comm.alltoall(objs)
-        self._count(kind, *[o for r, o in enumerate(out) if r != self.rank])
-        return out
-
     def shift(self, to_left, to_right, from_left, from_right, kind: str = "ghost refresh") -> None:
         """Send float arrays to both neighbours and receive theirs in place (the per-step ghost
         refresh): to_right arrives as the right neighbour's from_left, and the other way round."""
@@ -218,12 +209,12 @@ class MpiComm:
         self._count(kind, *blocks)
         return blocks[0], blocks[1]
 
-    def alltoall_counts(self, counts: np.ndarray) -> np.ndarray:
+    def alltoall_counts(self, counts: np.ndarray, kind: str = "migration") -> np.ndarray:
         """counts[r] (a row of int64) goes to rank r; returns the rows each rank sent here, in rank order."""
         send = np.ascontiguousarray(counts, dtype=np.int64)
         out = np.empty_like(send)
         self.comm.Alltoall(send, out)
-        self._count("migration", out)
+        self._count(kind, out)
         return out
 
     def exchange(self, send: dict, sizes: dict, kind: str = "migration") -> dict:

@@ -3,20 +3,22 @@ particles that live on the DEM slabs (`simulation.ParallelSimulation`), with the
 
 A gas step, collectively:
 1. every rank computes K_i (eq 2-20) of its own particles from the fields, as the serial step does;
-2. it sends each particle (id, x, v, R, K_i) to every gas slab whose rows it deposits into: a
-   particle in cell row j reaches the cell centres and faces of rows j - 1 .. j + 1, so it goes to
-   the ranks owning any of them (the halo of the deposition). Each gas rank sorts what it gets by
-   id and deposits it with the serial kernels (`void_fraction`, `gas_coefficients`) onto its owned
-   rows: every node sums the same particles in the same order as one rank, so the void fraction
-   and the drag fields are the serial ones bit for bit (forwarding particles instead of
-   reverse-summing partial halo sums, which would add the same terms in another order);
+2. it sends each particle (id, x, v, R, K_i: a row of floats) to every gas slab whose rows it
+   deposits into (the counts by MPI_Alltoall, then point to point): a particle in cell row j
+   reaches the cell centres and faces of rows j - 1 .. j + 1, so it goes to the ranks owning any of
+   them (the halo of the deposition). Each gas rank sorts what it gets by id and deposits it with
+   the serial kernels (`void_fraction`, `gas_coefficients`) onto its owned rows: every node sums
+   the same particles in the same order as one rank, so the void fraction and the drag fields are
+   the serial ones bit for bit (forwarding particles instead of reverse-summing partial halo sums,
+   which would add the same terms in another order);
 3. the slabs take the SIMPLE or PISO step (`GasSlab.step`: the serial step's numbers on any K);
 4. every rank gets the rows of p, u_x, eps and the y faces of u_y that its own particles sample at
    their positions now (`sampled_rows`), and only those: the drag state is taken right after the
    step (`exchange.drag_state`) and frozen until the next one, so later positions do not matter.
    The owner of a row knows who needs it without being asked: every row a particle samples lies
    within one row of the rows it deposits into, so the particles a rank received in 2 name the
-   rows it sends back. The fields the particles sample (`exchange.particle_fields`) are then
+   rows it sends back, and the receiver, from its own particles, the same rows (so no counts
+   travel). The fields the particles sample (`exchange.particle_fields`) are then
    computed on the window of rows that holds them, with the serial operands, so the drag state is
    the serial one bit for bit; rows nobody samples are NaN.
 The bytes a rank receives follow its particles, not the grid (a slab of the bed plus a row on each
@@ -34,6 +36,16 @@ from fluidsweep.gas.grid import GasState
 from fluidsweep.parallel.gas_slabs import GasSlab, SlabLayout
 
 MIN_ROWS = 2  # cell rows per gas slab, at least
+PARTICLE_COLUMNS = 9  # a particle forwarded to the gas slabs: id, x (3), v (3), R, K_i
+
+
+def id_order(ids: np.ndarray) -> np.ndarray:
+    """The order that sorts distinct non-negative integer ids (held as floats): a scatter into the
+    id range, O(n + largest id), instead of a comparison sort."""
+    at = ids.astype(np.int64)
+    slot = np.full(int(at.max()) + 1 if len(at) else 0, -1, dtype=np.int64)
+    slot[at] = np.arange(len(at))
+    return slot[slot >= 0]
 
 
 def row_bounds(ny: int, ranks: int) -> np.ndarray:
@@ -134,20 +146,27 @@ class SlabGasPhase(GasPhase):
         """Steps 1 and 2 of the module docstring: this rank's owned rows of eps (clipped at the
         floor), its clipped-cell count and, given the particles' drag coefficients k, the drag
         fields of `GasSlab.step`. Keeps the particles' cell rows for `_sample_fields`."""
-        g, comm = self.grid, self.comm
+        g, comm, me = self.grid, self.comm, self.comm.rank
         with_drag = k is not None
-        k = np.ascontiguousarray(k) if with_drag else np.zeros(len(ids))
         row = self._cell_rows(x)
-        outgoing = []
-        for r in range(comm.size):
-            sel = (row >= self.bounds[r] - 1) & (row <= self.bounds[r + 1])
-            outgoing.append((ids[sel], x[sel], v[sel], radius[sel], k[sel]) if sel.any() else None)
-        parts = comm.alltoall(outgoing, kind="gas particles")
-        self._rows = (row, [None if p is None else self._cell_rows(p[1]) for p in parts])
-        parts = [p for p in parts if p is not None] or [(ids[:0], x[:0], v[:0], radius[:0], k[:0])]
-        pid, px, pv, pr, pk = (np.concatenate([p[c] for p in parts]) for c in range(5))
-        order = np.argsort(pid, kind="stable")
-        px, pv, pr, pk = (np.ascontiguousarray(a[order]) for a in (px, pv, pr, pk))
+        packed = np.empty((len(ids), PARTICLE_COLUMNS))  # id (exact: below 2**53), x, v, R, K_i
+        packed[:, 0], packed[:, 1:4], packed[:, 4:7], packed[:, 7] = ids, x, v, radius
+        packed[:, 8] = k if with_drag else 0.0
+        chosen = [(row >= self.bounds[r] - 1) & (row <= self.bounds[r + 1]) for r in range(comm.size)]
+        counts = np.array([c.sum() for c in chosen], dtype=np.int64)
+        coming = comm.alltoall_counts(counts, kind="gas particles")
+        got = comm.exchange({r: packed[c].ravel() for r, c in enumerate(chosen) if r != me and counts[r]},
+                            {r: int(n) * PARTICLE_COLUMNS for r, n in enumerate(coming) if r != me and n},
+                            kind="gas particles")
+        blocks = {r: b.reshape(-1, PARTICLE_COLUMNS) for r, b in got.items()}
+        if counts[me]:
+            blocks[me] = packed[chosen[me]]
+        self._rows = (row, [self._cell_rows(blocks[r][:, 1:4]) if r in blocks else None
+                            for r in range(comm.size)])
+        here = np.concatenate([blocks[r] for r in sorted(blocks)]) if blocks else packed[:0]
+        here = here[id_order(here[:, 0])]
+        px, pv = np.ascontiguousarray(here[:, 1:4]), np.ascontiguousarray(here[:, 4:7])
+        pr, pk = np.ascontiguousarray(here[:, 7]), np.ascontiguousarray(here[:, 8])
         L = self.layout
         whole, _ = void_fraction(px, pr, g.nx, g.ny, g.dx, g.dy, g.depth, -np.inf)  # clipped below
         eps = whole[L.a:L.b].copy()
@@ -175,7 +194,7 @@ class SlabGasPhase(GasPhase):
         and the particle fields on them (NaN elsewhere)."""
         g, L, me, sl = self.grid, self.layout, self.comm.rank, self.slab
         own, received = self._rows
-        outgoing = [None] * self.comm.size
+        outgoing = {}
         for dest, rows in enumerate(received):
             if dest == me or rows is None:
                 continue
@@ -183,16 +202,18 @@ class SlabGasPhase(GasPhase):
             if cells.size or faces.size:
                 outgoing[dest] = np.concatenate([a[cells - L.off].ravel() for a in (sl.p, sl.ux, sl.eps)]
                                                 + [sl.uy[faces - L.off].ravel()])
-        incoming = self.comm.alltoall(outgoing, kind="gas fields")
+        need_cells, need_faces = sampled_rows(own, g.ny)
+        wanted = {owner: self._sent(need_cells, need_faces, owner, me)
+                  for owner in range(self.comm.size) if owner != me}
+        sizes = {owner: len(cells) * (3 * g.nx + 1) + len(faces) * g.nx
+                 for owner, (cells, faces) in wanted.items() if len(cells) or len(faces)}
+        incoming = self.comm.exchange(outgoing, sizes, kind="gas fields")  # the same rows both ways
         p, ux, eps = (np.full((g.ny, w), np.nan) for w in (g.nx, g.nx + 1, g.nx))
         uy = np.full((g.ny + 1, g.nx), np.nan)
         for whole, local in ((p, sl.p), (ux, sl.ux), (eps, sl.eps), (uy, sl.uy)):
             whole[L.off:L.off + len(local)] = local
-        need_cells, need_faces = sampled_rows(own, g.ny)
-        for owner, message in enumerate(incoming):
-            cells, faces = self._sent(need_cells, need_faces, owner, me) if owner != me else ((), ())
-            if not (len(cells) or len(faces)):
-                continue
+        for owner, message in incoming.items():
+            cells, faces = wanted[owner]
             k = 0
             for whole in (p, ux, eps):
                 size = len(cells) * whole.shape[1]

@@ -25,7 +25,7 @@ from fluidsweep.dem import forces
 from fluidsweep.dem.neighbors import build_pairs, carry_table, history_table, pair_keys
 from fluidsweep.dem.records import Box, Lists, Particles, Stepping
 from fluidsweep.parallel.slab_step import Halo
-from fluidsweep.parallel.slabs import Slabs, bins, place_faces, slab_work, work_histogram
+from fluidsweep.parallel.slabs import Slabs, bins, particle_work, place_faces, slab_work, work_histogram
 
 # Per-particle arrays that travel with a particle when it migrates; ghosts carry GHOST_FIELDS.
 OWNED_FIELDS = ("ids", "x", "v", "w", "radius", "mass", "color", "wall_hist", "x_build", "f", "tq",
@@ -191,7 +191,7 @@ class SlabParticles:
         if self.options["balance"] == "even":
             return
         no = self.n_own
-        work = 1.0 + 0.5 * np.bincount(self.pairs.ravel(), minlength=len(self.all["ids"]))[:no]
+        work = particle_work(no, self.pairs, (self.hist != 0.0).any(axis=1))
         per_rank = np.zeros(self.comm.size)
         per_rank[self.comm.rank] = work.sum()
         per_rank = self.comm.sum_(per_rank)

@@ -38,7 +38,7 @@ from fluidsweep.engine.simulation import (
 from fluidsweep.parallel import slab_step
 from fluidsweep.parallel.gas_phase import SlabGasPhase
 from fluidsweep.parallel.ghosts import OWNED_FIELDS, SlabParticles
-from fluidsweep.parallel.slabs import decompose
+from fluidsweep.parallel.slabs import decompose, particle_work
 from fluidsweep.scene import SCHEMA
 
 DEFAULTS = {key: spec[1] for key, spec in SCHEMA["parallel"].items()}  # [parallel] is optional
@@ -63,7 +63,7 @@ class ParallelSimulation:
         options = {**DEFAULTS, **(scene.get("parallel") or {})}
         r_max = float(state.radius.max()) if state.n else scene["particles"]["radius"]
         ghost_range = 2.0 * r_max + setup.stepping.reach
-        work = 1.0 + 0.5 * np.bincount(state.pairs.ravel(), minlength=state.n)
+        work = particle_work(state.n, state.pairs, (state.hist != 0.0).any(axis=1))
         slabs = decompose(state.x, work, self.hi, comm.size, ghost_range, options["slab_axis"],
                           options["balance"])
         mine = slabs.owner(state.x[:, slabs.axis]) == comm.rank

@@ -3,8 +3,9 @@
 Rank r owns the particles whose coordinate along the slab axis (x or y) lies in
 [bounds[r], bounds[r + 1]). Every slab is at least `min_width` wide (the ghost range), so that
 ghosts only ever come from the two neighbouring slabs. Faces are placed on a global histogram of a
-work estimate per particle, 1 + (its list pairs) / 2, so that the particles and the contacts are
-spread evenly: a bed in the bottom tenth of a tall box still gives every rank a share.
+work estimate per particle (`particle_work`: the particle's own, and half of each of its pairs'),
+so that the particles and the contacts are spread evenly: a bed in the bottom tenth of a tall box
+still gives every rank a share.
 """
 
 from __future__ import annotations
@@ -17,6 +18,14 @@ from fluidsweep.errors import DecompositionError
 
 AXES = {"x": 0, "y": 1}
 MAX_BINS = 4096
+# A step's cost per pair of the neighbour list, in units of a particle's own (kick, drift, walls,
+# look-ahead: 23 ns), fitted to the per-rank phase cycles of the step loop on the fluidised
+# 20000-sphere bed of `bench scaling` in two decompositions (studies/scaling/kstep_profile.py
+# --bed): a pair apart costs about 0.1 (its distance), a pair in contact or bridged (non-zero
+# history) 4 (the Hertz-Mindlin law: 95 ns). Counting every list pair alike (the estimate before)
+# had left the half of that bed with 60 % more contacts 37 % slower, its partner waiting.
+PAIR_WORK = 0.1
+ACTIVE_PAIR_WORK = 4.0
 
 
 @dataclass(frozen=True)
@@ -42,6 +51,16 @@ def bins(extent: float, min_width: float) -> np.ndarray:
     """Histogram edges for placing faces: a quarter of the ghost range, at most MAX_BINS."""
     n = int(min(MAX_BINS, max(1, np.ceil(4.0 * extent / min_width))))
     return np.linspace(0.0, extent, n + 1)
+
+
+def particle_work(n: int, pairs: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Estimated step cost of particles 0..n-1 (`PAIR_WORK`): 1 each, plus half of each pair (i, j)
+    of `pairs` that holds it, ACTIVE_PAIR_WORK where `active` else PAIR_WORK. Indices >= n (ghosts)
+    are dropped."""
+    weight = np.where(active, ACTIVE_PAIR_WORK, PAIR_WORK)
+    ends = pairs.reshape(-1)
+    share = np.bincount(ends, weights=np.repeat(0.5 * weight, 2), minlength=n)[:n]
+    return 1.0 + share
 
 
 def work_histogram(coord: np.ndarray, work: np.ndarray, edges: np.ndarray) -> np.ndarray:

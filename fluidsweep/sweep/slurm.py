@@ -18,6 +18,7 @@ from pathlib import Path
 from dask.utils import parse_bytes
 
 from fluidsweep.errors import StudyError
+from fluidsweep.sweep.execute import quiet_dask_exports
 from fluidsweep.sweep.study import Study
 
 TRUSTED = "the study file (--trust-study-commands)"  # commands["source"] of a trusted study
@@ -122,6 +123,8 @@ def render_sweep_job(study: Study, study_path: str, out: str, site: str | None =
         'mkdir -p "$logs"',
         'scheduler="$logs/scheduler.json"',
         "export DASK_DISTRIBUTED__SCHEDULER__HTTP__ROUTES='[]'  # no HTTP routes without the dashboard",
+        "# Dask's housekeeping slowed (fluidsweep.sweep.execute.QUIET_DASK): its wake-ups cost the cases",
+        *quiet_dask_exports(),
         'python -m distributed.cli.dask_scheduler --scheduler-file "$scheduler" --port 0 \\',
         '    --no-dashboard --dashboard-address 127.0.0.1:0 >"$logs/scheduler.log" 2>&1 &',
         "scheduler_pid=$!",
@@ -168,7 +171,7 @@ def cluster_options(study: Study, dashboard: str | None = None) -> dict:
         "job_cpu": cores,  # the cores SLURM gives the job (--cpus-per-task): ranks_per_case per worker
         "memory": s["memory"],
         "job_name": f"fluidsweep-{study.name}",
-        "job_script_prologue": setup_lines(study),
+        "job_script_prologue": setup_lines(study) + quiet_dask_exports(),
         "worker_extra_args": ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"],
         "scheduler_options": {"dashboard_address": dashboard or "127.0.0.1:0", "dashboard": bool(dashboard)},
     }

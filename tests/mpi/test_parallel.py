@@ -18,7 +18,17 @@ import pandas as pd
 import pytest
 
 from fluidsweep import Scene, run
-from fluidsweep.parallel.slabs import DecompositionError, Slabs, bins, place_faces, work_histogram
+from fluidsweep.parallel.gas_phase import id_order
+from fluidsweep.parallel.slabs import (
+    ACTIVE_PAIR_WORK,
+    PAIR_WORK,
+    DecompositionError,
+    Slabs,
+    bins,
+    particle_work,
+    place_faces,
+    work_histogram,
+)
 
 PHYSICS = ("ids", "x", "v", "w", "f", "tq", "color", "wall_hist", "pairs", "hist", "liquid", "liquid_deficit",
            "wall_bridge")
@@ -366,6 +376,25 @@ def test_slabs_keep_the_ghost_range_and_refuse_too_many():
     assert np.diff(bounds).min() >= 0.003 - 1e-15
     with pytest.raises(DecompositionError, match="use at most 3 ranks"):
         place_faces(h, edges, 4, 0.003)
+
+
+def test_work_estimate_weighs_touching_pairs_by_their_measured_cost():
+    """particle_work: a particle's own 1, half of each of its pairs (PAIR_WORK apart,
+    ACTIVE_PAIR_WORK touching or bridged); pair ends beyond the owned particles (ghosts) drop."""
+    pairs = np.array([[0, 1], [1, 2], [2, 3]])  # particle 3 a ghost of this rank
+    active = np.array([True, False, True])
+    work = particle_work(3, pairs, active)
+    half_apart, half_touch = 0.5 * PAIR_WORK, 0.5 * ACTIVE_PAIR_WORK
+    np.testing.assert_allclose(work, [1 + half_touch, 1 + half_touch + half_apart,
+                                      1 + half_apart + half_touch], rtol=1e-15)
+    assert ACTIVE_PAIR_WORK > 10 * PAIR_WORK  # the measured ratio is 40: a contact, not a neighbour
+
+
+def test_gas_deposition_sorts_forwarded_particles_by_id():
+    """id_order: the comparison sort's order, by a scatter over the id range."""
+    ids = np.random.default_rng(1).permutation(5000)[:1200].astype(float)
+    np.testing.assert_array_equal(id_order(ids), np.argsort(ids, kind="stable"))
+    assert id_order(np.empty(0)).size == 0
 
 
 def test_a_study_runs_its_cases_on_two_ranks_each(tmp_path, mpirun):
