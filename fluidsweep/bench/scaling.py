@@ -4,17 +4,19 @@ a fluidised bed, and the bytes each rank sends per step against the slab count.
 DEM alone (`dem_main`): the anchor's scenes (bench dem: the 2000-sphere collapse from the lattice
 at 66 MPa, and the settled beds of 2000 and 20000 spheres at 66 GPa), each timed in interleaved
 rounds as the serial engine, as the K-rank code on one rank (its overhead per step against the
-serial loop), on 2 ranks, and as LIGGGHTS on 1 and 2 ranks (when it is installed).
+serial loop), on 2 ranks, as two serial runs at once (the machine's ceiling for a 2-rank
+efficiency: `TWO_AT_ONCE`), and as LIGGGHTS on 1 and 2 ranks (when it is installed).
 
 The bed: N spheres of 1 mm (E x 1e-3 as in studies/umf-dry, dt ~3.4 us) in a pseudo-2D box
 W = N / 200 mm wide, poured on a lattice, settled for 0.1 s and fluidised at U = 1.2 m/s
 (about 1.6 u_mf) for 0.05 s, on 2 ranks (bit for bit what one rank would give). From that
 checkpoint each measurement is `mpiexec -n K python -m fluidsweep.bench.scaling` (the worker
 below): it continues the run for --warmup steps (JIT and caches), then times --steps steps
-between two barriers. The ranks take turns in interleaved rounds (1, 2, 2, 1, 1, 2, ...); the
-table gives the median wall time per step, the speed-up and the parallel efficiency T_1 / (K T_K),
-and the same for the particle part alone (the time outside the gas steps, which every rank
-repeats whole).
+between two barriers. The runs take turns in interleaved rounds (1, 2 ranks, two 1-rank runs at
+once; reversed every other round); the table gives the median wall time per step, the speed-up
+and the parallel efficiency T_1 / (K T_K), and the same for the particle part alone (the time
+outside the gas steps); the two-at-once row's efficiency T_1 / T_two is the ceiling the cores
+themselves allow.
 
 The bytes are counted in `parallel.comm` by kind: the per-step ghost refresh (x, v, w of the
 ghosts), the ghost lists and the migration at list builds, the reductions, the particles the gas
@@ -81,11 +83,15 @@ def bed_scene(n: int, velocity: float, quick: bool) -> dict:
     }
 
 
-def mpiexec(k: int, args: list, timeout: float = 3600) -> None:
-    cmd = [*mpiexec_command(k, oversubscribe=True), sys.executable, *map(str, args)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    if proc.returncode:
-        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stderr[-4000:]}")
+def mpiexec(k: int, *runs: list, timeout: float = 3600) -> None:
+    """`mpiexec -n k python ARGS` of each of `runs` at the same time (one: the plain call; two:
+    the machine's ceiling, `TWO_AT_ONCE`)."""
+    cmds = [[*mpiexec_command(k, oversubscribe=True), sys.executable, *map(str, args)] for args in runs]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for cmd in cmds]
+    for cmd, proc in zip(cmds, procs, strict=True):
+        _, err = proc.communicate(timeout=timeout)
+        if proc.returncode:
+            raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{err[-4000:]}")
 
 
 def prepare(out: Path, n: int, velocity: float, quick: bool) -> Path:
@@ -118,6 +124,12 @@ def bed_slabs(bed: Path) -> int:
 def measure(bed: Path, k: int, steps: int, warmup: int, result: Path, solver: str = "") -> dict:
     mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result, solver])
     return json.loads(result.read_text())
+
+
+def measure_pair(bed: Path, steps: int, warmup: int, results: list[Path]) -> list[dict]:
+    """Two 1-rank measurements at once (`TWO_AT_ONCE`)."""
+    mpiexec(1, *[["-m", "fluidsweep.bench.scaling", bed, steps, warmup, r, ""] for r in results])
+    return [json.loads(r.read_text()) for r in results]
 
 
 def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "") -> None:
@@ -178,7 +190,12 @@ def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "") -
 
 
 DEM_CASES = (("collapse", 2000), ("settled", 2000), ("settled", 20000))
-DEM_MODES = ("serial", "K-rank code", "2 ranks")  # the serial engine; ParallelSimulation on 1, 2 ranks
+# The serial engine; ParallelSimulation on 1 and 2 ranks; and two serial runs at once. This VM's two
+# cores do not give twice one core's rate: two copies of a serial run at once each run 10-15 %
+# slower than one alone (memory and cache shared, or the host's scheduling), so T_serial /
+# T_two-at-once is the most a 2-rank efficiency can reach here before any MPI cost.
+TWO_AT_ONCE = "serial, two at once"
+DEM_MODES = ("serial", "K-rank code", "2 ranks", TWO_AT_ONCE)
 
 
 def dem_bed(case: str, n: int, out: Path):
@@ -270,22 +287,27 @@ def dem_main(args, out: Path) -> list[dict]:
                     times[run].append(m["loop_time_s"] / steps)
                 else:
                     k = 2 if mode == "2 ranks" else 1
-                    result = work / f"{case}-{n}-{mode.replace(' ', '-')}.json"
-                    mpiexec(k, ["-m", "fluidsweep.bench.scaling", "dem", positions, youngs, dt, steps, mode,
-                                result])
-                    times[run].append(json.loads(result.read_text())["seconds"] / steps)
+                    copies = 2 if mode == TWO_AT_ONCE else 1
+                    results = [work / f"{case}-{n}-{mode.replace(' ', '-').replace(',', '')}-{c}.json"
+                               for c in range(copies)]
+                    worker_mode = "serial" if mode == TWO_AT_ONCE else mode
+                    mpiexec(k, *[["-m", "fluidsweep.bench.scaling", "dem", positions, youngs, dt, steps,
+                                  worker_mode, result] for result in results])
+                    times[run].append(statistics.mean(json.loads(r.read_text())["seconds"]
+                                                      for r in results) / steps)
                 print(f"{case} N={n}, {mode}{f' {ranks} rank(s)' if ranks else ''}: "
                       f"{1e6 * times[run][-1]:.1f} us/step", flush=True)
         serial = statistics.median(times[("serial", None)])
         lig1 = statistics.median(times[("LIGGGHTS", 1)]) if with_lig else math.nan
         for (mode, ranks), t in times.items():
             t = statistics.median(t)
-            k = ranks or (2 if mode == "2 ranks" else 1)
+            k = ranks or (2 if mode in ("2 ranks", TWO_AT_ONCE) else 1)
             base = lig1 if mode == "LIGGGHTS" else serial
+            work_k = 1 if mode == TWO_AT_ONCE else k  # each of the two copies does the whole work
             rows.append({"case": case, "n": n, "code": "LIGGGHTS" if mode == "LIGGGHTS" else "fluidsweep",
                          "mode": f"{ranks} rank(s)" if ranks else mode, "ranks": k,
-                         "us_per_step": 1e6 * t, "M_particle_steps_per_s": n / t / 1e6,
-                         "efficiency": base / (k * t),
+                         "us_per_step": 1e6 * t, "M_particle_steps_per_s": k / work_k * n / t / 1e6,
+                         "efficiency": base / (work_k * t),
                          "overhead_us_per_step": 1e6 * (t - serial) if mode == "K-rank code" else math.nan})
     return rows
 
@@ -399,25 +421,37 @@ def coupled_main(args, out: Path) -> list[str]:
     # strong scaling, interleaved rounds
     order = []
     for r in range(args.rounds):
-        order += [1, 2] if r % 2 == 0 else [2, 1]
-    times, gas, solve = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
+        order += [1, 2, TWO_AT_ONCE] if r % 2 == 0 else [TWO_AT_ONCE, 2, 1]
+    times, gas, solve = ({1: [], 2: [], TWO_AT_ONCE: []} for _ in range(3))
     for i, k in enumerate(order):
-        m = measure(bed, k, steps, warmup, work / f"time-{i}-{k}.json")
-        times[k].append(m["seconds"] / m["steps"])
-        gas[k].append(m["gas_seconds"] / m["steps"])
-        solve[k].append(m["solve_seconds"] / m["steps"])
-        print(f"round {i // 2 + 1}: {k} rank(s) {1e3 * times[k][-1]:.2f} ms/step "
-              f"({1e3 * gas[k][-1]:.2f} of it in gas steps)", flush=True)
+        if k == TWO_AT_ONCE:
+            ms = measure_pair(bed, steps, warmup, [work / f"time-{i}-two-{c}.json" for c in (0, 1)])
+        else:
+            ms = [measure(bed, k, steps, warmup, work / f"time-{i}-{k}.json")]
+        times[k].append(statistics.mean(m["seconds"] / m["steps"] for m in ms))
+        gas[k].append(statistics.mean(m["gas_seconds"] / m["steps"] for m in ms))
+        solve[k].append(statistics.mean(m["solve_seconds"] / m["steps"] for m in ms))
+        print(f"round {i // 3 + 1}: {k if k == TWO_AT_ONCE else f'{k} rank(s)'} {1e3 * times[k][-1]:.2f} "
+              f"ms/step ({1e3 * gas[k][-1]:.2f} of it in gas steps)", flush=True)
     t1, t2 = statistics.median(times[1]), statistics.median(times[2])
     d1 = statistics.median(t - g for t, g in zip(times[1], gas[1], strict=True))
     d2 = statistics.median(t - g for t, g in zip(times[2], gas[2], strict=True))
-    strong = [{"ranks": k, "ms_per_step": 1e3 * t, "spread_ms": 1e3 * (max(times[k]) - min(times[k])),
+    strong = [{"run": f"{k} rank(s)", "ranks": k, "ms_per_step": 1e3 * t, "spread_ms": 1e3 * (max(times[k]) - min(times[k])),
                "gas_ms_per_step": 1e3 * statistics.median(gas[k]),
                "p'_solve_ms_per_step": 1e3 * statistics.median(solve[k]),
                "speedup": t1 / t,
                "efficiency": t1 / (k * t), "particle_part_ms": 1e3 * d,
                "particle_part_efficiency": d1 / (k * d)}
               for k, t, d in ((1, t1, d1), (2, t2, d2))]
+    # the machine's ceiling: each of two 1-rank runs at once does the whole work (TWO_AT_ONCE)
+    t0 = statistics.median(times[TWO_AT_ONCE])
+    d0 = statistics.median(t - g for t, g in zip(times[TWO_AT_ONCE], gas[TWO_AT_ONCE], strict=True))
+    strong.append({"run": TWO_AT_ONCE, "ranks": 2, "ms_per_step": 1e3 * t0,
+                   "spread_ms": 1e3 * (max(times[TWO_AT_ONCE]) - min(times[TWO_AT_ONCE])),
+                   "gas_ms_per_step": 1e3 * statistics.median(gas[TWO_AT_ONCE]),
+                   "p'_solve_ms_per_step": 1e3 * statistics.median(solve[TWO_AT_ONCE]),
+                   "speedup": 2 * t1 / t0, "efficiency": t1 / t0, "particle_part_ms": 1e3 * d0,
+                   "particle_part_efficiency": d1 / d0})
     # bytes against the slab count
     volume_rows = []
     for k in range(1, args.max_ranks + 1):

@@ -20,8 +20,8 @@ AXES = {"x": 0, "y": 1}
 MAX_BINS = 4096
 # A step's cost per pair of the neighbour list, in units of a particle's own (kick, drift, walls,
 # look-ahead: 23 ns), fitted to the per-rank phase cycles of the step loop on the fluidised
-# 20000-sphere bed of `bench scaling` in two decompositions (studies/scaling/kstep_profile.py
-# --bed): a pair apart costs about 0.1 (its distance), a pair in contact or bridged (non-zero
+# 20000-sphere bed of `bench scaling` in two decompositions (studies/scaling/bed_profile.py
+# --no-gas --phases): a pair apart costs about 0.1 (its distance), a pair in contact or bridged (non-zero
 # history) 4 (the Hertz-Mindlin law: 95 ns). Counting every list pair alike (the estimate before)
 # had left the half of that bed with 60 % more contacts 37 % slower, its partner waiting.
 PAIR_WORK = 0.1

@@ -12,9 +12,11 @@ def test_quick_scaling_bench(tmp_path, mpirun):
     assert main(["bench", "scaling", "--quick", "--out", str(tmp_path), "--max-ranks", "3",
                  "--rounds", "1", "--no-liggghts"]) == 0
     dem = pd.read_csv(tmp_path / "dem.csv")
-    assert dem["mode"].tolist() == ["serial", "K-rank code", "2 ranks"] and (dem["us_per_step"] > 0).all()
+    assert dem["mode"].tolist() == ["serial", "K-rank code", "2 ranks", "serial, two at once"]
+    assert (dem["us_per_step"] > 0).all()
     strong = pd.read_csv(tmp_path / "strong.csv")
-    assert strong["ranks"].tolist() == [1, 2] and (strong["ms_per_step"] > 0).all()
+    assert strong["run"].tolist() == ["1 rank(s)", "2 rank(s)", "serial, two at once"]
+    assert strong["ranks"].tolist() == [1, 2, 2] and (strong["ms_per_step"] > 0).all()
     volume = pd.read_csv(tmp_path / "bytes.csv").set_index("ranks")
     kinds = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles", "gas solve",
              "gas fields")

@@ -1,0 +1,163 @@
+"""Where a bed's K-rank step goes, rank by rank (issues 12 and 20): a run directory's checkpoint
+(the fluidised 20000-sphere bed of `bench scaling`, `bench-results/scaling/bed-20000-1.2`; or a
+`bench coupled` start such as the thesis bed's) continued for --steps steps after --warmup, with
+wall-clock wrappers around the stepper's stages: the DEM steps (their list builds apart), and in
+each gas step the wait at its start (a barrier: the ranks' skew), the deposition (its messages
+apart), the slab step, the field refresh and the drag state. --phases swaps in the step loop with
+cycle counters (`kstep_profile.profiled_steps`): kick and drift, the ghost refresh, the forces,
+kick and look-ahead, and the reduction (the wait for the slower rank). Per rank it prints ms per
+DEM step, its particles, list pairs, contacts (touching now) and slab faces.
+
+    python studies/scaling/bed_profile.py BED [--serial] [--no-gas] [--phases]  # 1 rank
+    mpiexec -n 2 python studies/scaling/bed_profile.py BED --phases              # the K-rank code
+
+Without --serial, one rank runs the K-rank code (ParallelSimulation on a one-rank communicator).
+The slab work model of `parallel.slabs` (PAIR_WORK, ACTIVE_PAIR_WORK) was fitted to the --phases
+forces and kick rows of the 20000-sphere bed with --no-gas, in the decompositions of the old and
+the new model. A timing is one run: compare runs made one after the other with nothing else busy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint
+from fluidsweep.parallel.comm import MpiComm, world
+from fluidsweep.scene import Scene
+
+T = defaultdict(float)
+
+
+def timed(owner, name: str, label: str) -> None:
+    plain = getattr(owner, name)
+
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = plain(*args, **kwargs)
+        T[label] += time.perf_counter() - t0
+        return out
+
+    setattr(owner, name, wrapper)
+
+
+def make(args, comm):
+    scene = Scene.from_toml(args.bed / "scene.toml")
+    state, _ = read_checkpoint(args.bed / "checkpoint.h5")
+    gas = read_gas_checkpoint(args.bed / "checkpoint.h5")
+    data = scene.to_dict()
+    if args.no_gas:
+        data.pop("gas", None)
+        data["run"] = dict(data["run"], settle_time=0.0)
+        gas = None
+    if args.solver:
+        data["numerics"]["gas_pressure_solver"] = args.solver
+    if args.threshold:
+        data["parallel"] = {"rebalance_threshold": args.threshold}
+    scene = Scene.from_dict(data)
+    if args.serial:
+        from fluidsweep.engine import Simulation
+
+        return Simulation(scene, state, gas)
+    from fluidsweep.parallel.simulation import ParallelSimulation
+
+    return ParallelSimulation(scene, state, gas, comm)
+
+
+def with_phases(sim, t_phase):
+    """The stepper's compiled loop replaced by the cycle-counting copy (kstep_profile)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import kstep_profile as kp
+
+    from fluidsweep.dem.integrate import entry_point
+
+    def compiled(bridge, drag):
+        sl, setup = sim.slab, sim.setup
+        args = (sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, bridge, drag,
+                sim._film(bridge), sim._walls(bridge), sl.halo, 0, False, t_phase)
+        code = entry_point(kp.profiled_steps, *args)
+        return lambda *a: code(*a, t_phase)
+
+    sim._loops.clear()
+    sim._compiled = compiled
+    kp.now()
+    t0, c0 = time.perf_counter(), kp.now()
+    while time.perf_counter() < t0 + 0.2:
+        pass
+    return kp.PHASES, float(kp.now() - c0) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("bed", type=Path, help="a run directory: scene.toml and checkpoint.h5")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--warmup", type=int, default=100)
+    p.add_argument("--serial", action="store_true", help="the serial engine (one rank)")
+    p.add_argument("--no-gas", action="store_true", help="the DEM alone from the same state")
+    p.add_argument("--phases", action="store_true", help="cycle counters in the step loop")
+    p.add_argument("--solver", default="", help="numerics.gas_pressure_solver")
+    p.add_argument("--threshold", type=float, default=0.0, help="parallel.rebalance_threshold")
+    args = p.parse_args()
+    comm = world()
+    if not args.serial and comm.size == 1:
+        from mpi4py import MPI
+
+        comm = MpiComm(MPI.COMM_WORLD.Clone())
+    sim = make(args, comm)
+    timed(sim, "dem_steps", "DEM steps")
+    plain_gas = sim.gas_step
+
+    def gas_step():
+        t0 = time.perf_counter()
+        comm.max_(np.zeros(1))
+        T["skew (barrier)"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        plain_gas()
+        T["gas step"] += time.perf_counter() - t0
+
+    sim.gas_step = gas_step
+    g = sim.gas
+    if g is not None and args.serial:
+        import fluidsweep.coupling.gas_phase as gp
+
+        for name in ("step", "void_fraction", "gas_coefficients"):
+            timed(gp, name, name)
+        timed(g, "drag_state", "drag state")
+    elif g is not None:
+        timed(comm, "exchange", "point-to-point messages")
+        timed(g, "_deposit", "deposition")
+        timed(g.slab, "step", "slab step")
+        timed(g, "_sample_fields", "field refresh")
+        timed(g, "drag_state", "drag state")
+    if not args.serial:
+        timed(sim.slab, "build", "list builds")
+    t_phase = np.zeros(6)
+    names, hz = with_phases(sim, t_phase) if args.phases else ((), 1.0)
+    sim.advance(args.warmup)
+    T.clear()
+    t_phase[:] = 0.0
+    comm.max_(np.zeros(1))
+    t0 = time.perf_counter()
+    sim.advance(args.steps)
+    comm.max_(np.zeros(1))
+    T["total"] = time.perf_counter() - t0
+    row = {k: round(1e3 * v / args.steps, 4) for k, v in T.items()}
+    row |= {f"[{k}]": round(1e3 * v / hz / args.steps, 4) for k, v in zip(names, t_phase, strict=False)}
+    if not args.serial:
+        sl = sim.slab
+        row |= {"particles": sl.n_own, "list pairs": len(sl.pairs), "contacts": int(sim._local_counts[0]),
+                "faces": sl.slabs.bounds.round(4).tolist(), "rebalances": sl.rebalances}
+    rows = comm.gather(row | {"rebuilds": sim.rebuilds})
+    if comm.root:
+        print(f"ms per DEM step over {args.steps} steps ([...]: the step loop's phases)")
+        for r, each in enumerate(rows):
+            print(f"rank {r}: " + ", ".join(f"{k} {v}" for k, v in each.items()), flush=True)
+
+
+if __name__ == "__main__":
+    main()
