@@ -233,6 +233,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                     '"work": slab faces placed by particles and contacts; "even": equal widths'),
         "rebalance_threshold": (NUMBER, 1.2, _at_least_one,
                                 "move the faces when the busiest slab has this much the mean work"),
+        "gas": (str, "replicated", choice("replicated", "slabs"),
+                '"replicated": every rank steps the whole gas; "slabs": the cell rows split over the ranks'),
     },
 }
 TOP_LEVEL = {"name": (str, "scene", None, "the scene's name")}
@@ -244,7 +246,7 @@ OPTIONAL_TABLES = ("gas", "parallel")
 # it has that value. An off value may never change, and a key already hashed may never be added here.
 NEUTRAL: dict[str, Any] = {"particles.rolling_friction": 0.0, "liquid.conserve": False, "liquid.content": 0.0,
                            "liquid.wall_bridges": False, "particles.radius_distribution": None,
-                           "numerics.gas_pressure_solver": "banded"}
+                           "numerics.gas_pressure_solver": "banded", "parallel.gas": "replicated"}
 
 
 def resolve(data: dict[str, Any]) -> dict[str, Any]:

@@ -101,13 +101,13 @@ def variants_of(base: dict, spec: dict, args) -> dict[str, Scene]:
 
 class GasClock:
     """Wall time spent in the gas steps of one simulation (wraps its GasPhase.step, or on K ranks
-    SlabGasPhase.step_slabs)."""
+    its step_spread)."""
 
     def __init__(self, sim):
         self.seconds, self.steps = 0.0, 0
         if sim.gas is None:
             return
-        name = "step_slabs" if hasattr(sim.gas, "step_slabs") else "step"
+        name = "step_spread" if hasattr(sim.gas, "step_spread") else "step"
         inner = getattr(sim.gas, name)
 
         def timed(*args):

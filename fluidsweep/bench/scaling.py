@@ -7,21 +7,22 @@ rounds as the serial engine, as the K-rank code on one rank (its overhead per st
 serial loop), on 2 ranks, as two serial runs at once (the machine's ceiling for a 2-rank
 efficiency: `TWO_AT_ONCE`), and as LIGGGHTS on 1 and 2 ranks (when it is installed).
 
-The bed: N spheres of 1 mm (E x 1e-3 as in studies/umf-dry, dt ~3.4 us) in a pseudo-2D box
-W = N / 200 mm wide, poured on a lattice, settled for 0.1 s and fluidised at U = 1.2 m/s
-(about 1.6 u_mf) for 0.05 s, on 2 ranks (bit for bit what one rank would give). From that
-checkpoint each measurement is `mpiexec -n K python -m fluidsweep.bench.scaling` (the worker
-below): it continues the run for --warmup steps (JIT and caches), then times --steps steps
-between two barriers. The runs take turns in interleaved rounds (1, 2 ranks, two 1-rank runs at
-once; reversed every other round); the table gives the median wall time per step, the speed-up
-and the parallel efficiency T_1 / (K T_K), and the same for the particle part alone (the time
-outside the gas steps); the two-at-once row's efficiency T_1 / T_two is the ceiling the cores
-themselves allow.
+The bed: N spheres of 1 mm (E x 1e-3 as in studies/umf-dry, dt ~3.4 us) in a pseudo-2D box W = N /
+200 mm wide, poured on a lattice, settled for 0.1 s and fluidised at U = 1.2 m/s (about 1.6 u_mf)
+for 0.05 s, on 2 ranks (bit for bit what one rank would give). From that checkpoint each measurement
+is `mpiexec -n K python -m fluidsweep.bench.scaling` (the worker below): it continues the run for
+--warmup steps (JIT and caches), then times --steps steps between two barriers. The runs take turns
+in interleaved rounds (1 rank, 2 ranks with the gas whole on each ([parallel] gas = "replicated",
+the default), 2 ranks with the gas on slabs of cell rows, two 1-rank runs at once; reversed every
+other round); the table gives the median wall time per step, the speed-up and the parallel
+efficiency T_1 / (K T_K), and the same for the particle part alone (the time outside the gas steps);
+the two-at-once row's efficiency T_1 / T_two is the ceiling the cores themselves allow.
 
-The bytes are counted in `parallel.comm` by kind: the per-step ghost refresh (x, v, w of the
-ghosts), the ghost lists and the migration at list builds, the reductions, the particles the gas
-gathers at each gas step, over --steps steps on K = 1..--max-ranks (oversubscribed: the bytes do
-not depend on the cores). The projection to 64 and 512 ranks follows from them (`project`).
+The bytes are counted in `parallel.comm` by kind, with the gas on slabs (the design that scales past
+a few ranks): the per-step ghost refresh (x, v, w of the ghosts), the ghost lists and the migration
+at list builds, the reductions, the particles the gas slabs take at each gas step, the gas solve's
+gathers and the field rows after it, over --steps steps on K = 1..--max-ranks (oversubscribed: the
+bytes do not depend on the cores). The projection to 64 and 512 ranks follows from them (`project`).
 """
 
 from __future__ import annotations
@@ -121,20 +122,23 @@ def bed_slabs(bed: Path) -> int:
     return max(1, int(np.quantile(state.x[:, 1], 0.99) // ghost_range))
 
 
-def measure(bed: Path, k: int, steps: int, warmup: int, result: Path, solver: str = "") -> dict:
-    mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result, solver])
+def measure(bed: Path, k: int, steps: int, warmup: int, result: Path, solver: str = "",
+            gas: str = "replicated") -> dict:
+    mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result, solver, gas])
     return json.loads(result.read_text())
 
 
 def measure_pair(bed: Path, steps: int, warmup: int, results: list[Path]) -> list[dict]:
     """Two 1-rank measurements at once (`TWO_AT_ONCE`)."""
-    mpiexec(1, *[["-m", "fluidsweep.bench.scaling", bed, steps, warmup, r, ""] for r in results])
+    mpiexec(1, *[["-m", "fluidsweep.bench.scaling", bed, steps, warmup, r, "", "replicated"]
+                 for r in results])
     return [json.loads(r.read_text()) for r in results]
 
 
-def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "") -> None:
+def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "",
+           gas: str = "replicated") -> None:
     """Under mpiexec: continue the bed's run (with numerics.gas_pressure_solver = `solver` where
-    given), time `steps` steps, count the bytes sent."""
+    given, and [parallel] gas = `gas`), time `steps` steps, count the bytes sent."""
     from fluidsweep.engine import Simulation
     from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint
     from fluidsweep.parallel.comm import world
@@ -144,6 +148,7 @@ def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "") -
     scene = Scene.from_toml(bed / "scene.toml")
     if solver:
         scene = Scene.from_dict(scene.to_dict(), {"numerics.gas_pressure_solver": solver})
+    scene = Scene.from_dict(scene.to_dict() | {"parallel": {"gas": gas}})
     state, _ = read_checkpoint(bed / "checkpoint.h5")
     gas = read_gas_checkpoint(bed / "checkpoint.h5")
     if comm.size > 1:
@@ -418,44 +423,38 @@ def coupled_main(args, out: Path) -> list[str]:
     bed = prepare(out, n, args.velocity, args.quick)
     work = out / "measurements"
     work.mkdir(parents=True, exist_ok=True)
-    # strong scaling, interleaved rounds
-    order = []
+    # strong scaling, interleaved rounds: (label, ranks, [parallel] gas, work per process)
+    runs = [("1 rank", 1, "replicated", 1), ("2 ranks", 2, "replicated", 2),
+            ("2 ranks, gas on slabs", 2, "slabs", 2), (TWO_AT_ONCE, 2, "replicated", 1)]
+    times, gas, solve = ({run[0]: [] for run in runs} for _ in range(3))
     for r in range(args.rounds):
-        order += [1, 2, TWO_AT_ONCE] if r % 2 == 0 else [TWO_AT_ONCE, 2, 1]
-    times, gas, solve = ({1: [], 2: [], TWO_AT_ONCE: []} for _ in range(3))
-    for i, k in enumerate(order):
-        if k == TWO_AT_ONCE:
-            ms = measure_pair(bed, steps, warmup, [work / f"time-{i}-two-{c}.json" for c in (0, 1)])
-        else:
-            ms = [measure(bed, k, steps, warmup, work / f"time-{i}-{k}.json")]
-        times[k].append(statistics.mean(m["seconds"] / m["steps"] for m in ms))
-        gas[k].append(statistics.mean(m["gas_seconds"] / m["steps"] for m in ms))
-        solve[k].append(statistics.mean(m["solve_seconds"] / m["steps"] for m in ms))
-        print(f"round {i // 3 + 1}: {k if k == TWO_AT_ONCE else f'{k} rank(s)'} {1e3 * times[k][-1]:.2f} "
-              f"ms/step ({1e3 * gas[k][-1]:.2f} of it in gas steps)", flush=True)
-    t1, t2 = statistics.median(times[1]), statistics.median(times[2])
-    d1 = statistics.median(t - g for t, g in zip(times[1], gas[1], strict=True))
-    d2 = statistics.median(t - g for t, g in zip(times[2], gas[2], strict=True))
-    strong = [{"run": f"{k} rank(s)", "ranks": k, "ms_per_step": 1e3 * t, "spread_ms": 1e3 * (max(times[k]) - min(times[k])),
-               "gas_ms_per_step": 1e3 * statistics.median(gas[k]),
-               "p'_solve_ms_per_step": 1e3 * statistics.median(solve[k]),
-               "speedup": t1 / t,
-               "efficiency": t1 / (k * t), "particle_part_ms": 1e3 * d,
-               "particle_part_efficiency": d1 / (k * d)}
-              for k, t, d in ((1, t1, d1), (2, t2, d2))]
-    # the machine's ceiling: each of two 1-rank runs at once does the whole work (TWO_AT_ONCE)
-    t0 = statistics.median(times[TWO_AT_ONCE])
-    d0 = statistics.median(t - g for t, g in zip(times[TWO_AT_ONCE], gas[TWO_AT_ONCE], strict=True))
-    strong.append({"run": TWO_AT_ONCE, "ranks": 2, "ms_per_step": 1e3 * t0,
-                   "spread_ms": 1e3 * (max(times[TWO_AT_ONCE]) - min(times[TWO_AT_ONCE])),
-                   "gas_ms_per_step": 1e3 * statistics.median(gas[TWO_AT_ONCE]),
-                   "p'_solve_ms_per_step": 1e3 * statistics.median(solve[TWO_AT_ONCE]),
-                   "speedup": 2 * t1 / t0, "efficiency": t1 / t0, "particle_part_ms": 1e3 * d0,
-                   "particle_part_efficiency": d1 / d0})
+        for i, (label, k, mode, _) in enumerate(runs if r % 2 == 0 else runs[::-1]):
+            stem = work / f"time-{r}-{i}"
+            if label == TWO_AT_ONCE:
+                ms = measure_pair(bed, steps, warmup, [work / f"{stem.name}-{c}.json" for c in (0, 1)])
+            else:
+                ms = [measure(bed, k, steps, warmup, stem.with_suffix(".json"), gas=mode)]
+            times[label].append(statistics.mean(m["seconds"] / m["steps"] for m in ms))
+            gas[label].append(statistics.mean(m["gas_seconds"] / m["steps"] for m in ms))
+            solve[label].append(statistics.mean(m["solve_seconds"] / m["steps"] for m in ms))
+            print(f"round {r + 1}: {label} {1e3 * times[label][-1]:.2f} ms/step "
+                  f"({1e3 * gas[label][-1]:.2f} of it in gas steps)", flush=True)
+    t1 = statistics.median(times["1 rank"])
+    d1 = statistics.median(t - g for t, g in zip(times["1 rank"], gas["1 rank"], strict=True))
+    strong = []
+    for label, k, mode, per_process in runs:  # the two-at-once row's efficiency: the cores' ceiling
+        t = statistics.median(times[label])
+        d = statistics.median(a - g for a, g in zip(times[label], gas[label], strict=True))
+        strong.append({"run": label, "ranks": k, "gas": mode, "ms_per_step": 1e3 * t,
+                       "spread_ms": 1e3 * (max(times[label]) - min(times[label])),
+                       "gas_ms_per_step": 1e3 * statistics.median(gas[label]),
+                       "p'_solve_ms_per_step": 1e3 * statistics.median(solve[label]),
+                       "speedup": t1 * k / (per_process * t), "efficiency": t1 / (per_process * t),
+                       "particle_part_ms": 1e3 * d, "particle_part_efficiency": d1 / (per_process * d)})
     # bytes against the slab count
     volume_rows = []
     for k in range(1, args.max_ranks + 1):
-        m = measure(bed, k, steps, warmup, work / f"bytes-{k}.json")
+        m = measure(bed, k, steps, warmup, work / f"bytes-{k}.json", gas="slabs")
         per = m["per_rank"]
         row = {"ranks": k, "rebuilds": m["rebuilds"], "gas steps": m["gas_steps"],
                "step reductions": m["step_reductions"]}
@@ -474,7 +473,7 @@ def coupled_main(args, out: Path) -> list[str]:
     # The compiled gas step times its p' solves (StepReport.solve_seconds); with the banded solve
     # every rank of two solves the whole gathered system, the serial solve. The multigrid's: one
     # more 1-rank run with numerics.gas_pressure_solver = "multigrid".
-    s1 = statistics.median(solve[1])
+    s1 = statistics.median(solve["1 rank"])
     m = measure(bed, 1, steps, warmup, work / "solve-multigrid.json", "multigrid")
     nx, ny = scene["gas"]["cells"]
     model = {kind: last[f"{kind} B/step (max)"] for kind in KINDS} | {

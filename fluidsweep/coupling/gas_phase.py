@@ -111,6 +111,11 @@ class GasPhase:
         """One gas step of gas_substeps DEM steps with the particles as they are now and the drag
         coefficients k they felt since the last one (the gas takes their reaction); returns the
         particles' new drag state."""
+        self.advance(x, v, radius, k)
+        return self.drag_state(x, v, radius)
+
+    def advance(self, x, v, radius, k) -> None:
+        """`step` without the drag state."""
         g, s = self.grid, self.state
         eps, hits = void_fraction(x, radius, g.nx, g.ny, g.dx, g.dy, g.depth, self.floor)
         self.floor_hits += hits
@@ -118,7 +123,6 @@ class GasPhase:
         self.last_report = step(g, s, self.dt, self.props, eps, s.eps, kx, ky, kvx, kvy, self.controls)
         self.not_converged += not self.last_report.converged
         self._refresh()
-        return self.drag_state(x, v, radius)
 
     def drag_state(self, x, v, radius) -> np.ndarray:
         """(K, u_x, dp/dx, u_y, dp/dy) of each particle from the current fields."""

@@ -1,7 +1,14 @@
-"""The gas of a run on K ranks: its cell rows split over the ranks (`gas_slabs.GasSlab`), coupled to
-particles that live on the DEM slabs (`simulation.ParallelSimulation`), with the serial numbers.
+"""The gas of a run on K ranks, coupled to particles that live on the DEM slabs
+(`simulation.ParallelSimulation`), with the serial numbers, in one of two ways ([parallel] gas):
 
-A gas step, collectively:
+- "replicated" (`ReplicatedGasPhase`, the default): every rank gathers every rank's particles and
+  takes the serial gas step whole. Measured on two ranks (studies/scaling/bed_profile.py), it is
+  the faster at the grids users run: 0.34 against 0.37 ms a DEM step on the 20000-sphere bed of
+  `bench scaling` (33 x 200 cells), 0.016 against 0.023 on the thesis bed (10 x 170);
+- "slabs" (`SlabGasPhase`): the cell rows split over the ranks (`gas_slabs.GasSlab`), for grids
+  too large to repeat on every rank; its bytes per rank follow the rank's particles, not the grid.
+
+A gas step on slabs, collectively:
 1. every rank computes K_i (eq 2-20) of its own particles from the fields, as the serial step does;
 2. it sends each particle (id, x, v, R, K_i: a row of floats) to every gas slab whose rows it
    deposits into (the counts by MPI_Alltoall, then point to point): a particle in cell row j
@@ -39,6 +46,14 @@ MIN_ROWS = 2  # cell rows per gas slab, at least
 PARTICLE_COLUMNS = 9  # a particle forwarded to the gas slabs: id, x (3), v (3), R, K_i
 
 
+def particle_rows(ids, x, v, radius, k=None) -> np.ndarray:
+    """Particles as float rows of PARTICLE_COLUMNS: id (exact below 2**53), x, v, R, K_i (0 without k)."""
+    rows = np.empty((len(ids), PARTICLE_COLUMNS))
+    rows[:, 0], rows[:, 1:4], rows[:, 4:7], rows[:, 7] = ids, x, v, radius
+    rows[:, 8] = 0.0 if k is None else k
+    return rows
+
+
 def id_order(ids: np.ndarray) -> np.ndarray:
     """The order that sorts distinct non-negative integer ids (held as floats): a scatter into the
     id range, O(n + largest id), instead of a comparison sort."""
@@ -73,6 +88,50 @@ def sampled_rows(rows: np.ndarray, ny: int) -> tuple[np.ndarray, np.ndarray]:
     return cells[1:-1], faces
 
 
+def spread_gas_phase(scene, dem_dt: float, comm, mode: str) -> GasPhase:
+    """The gas of a run on the ranks of `comm` ([parallel] gas): "slabs" (`SlabGasPhase`) or
+    "replicated" (`ReplicatedGasPhase`)."""
+    return (SlabGasPhase if mode == "slabs" else ReplicatedGasPhase)(scene, dem_dt, comm)
+
+
+class ReplicatedGasPhase(GasPhase):
+    """[parallel] gas = "replicated": every rank takes the whole gas step, `GasPhase.advance` (the
+    serial step itself, so its bits), on every rank's particles gathered in id order by one
+    MPI_Allgatherv of float rows a gas step, and keeps its own particles' drag state. No message
+    inside the gas step; the price is the whole grid's step and every particle's deposition on
+    each rank, which is what a small grid (the thesis bed's 10 x 170 cells) costs least."""
+
+    def __init__(self, scene, dem_dt: float, comm):
+        super().__init__(scene, dem_dt)
+        self.comm = comm
+
+    def _everyone(self, ids, x, v, radius, k=None):
+        """(x, v, R, K_i) of every rank's particles in id order."""
+        comm = self.comm
+        counts = np.zeros(comm.size)
+        counts[comm.rank] = len(ids)
+        counts = comm.sum_(counts).astype(int) * PARTICLE_COLUMNS
+        rows = comm.allgatherv(particle_rows(ids, x, v, radius, k).ravel(), counts.tolist(),
+                               kind="gas particles").reshape(-1, PARTICLE_COLUMNS)
+        rows = rows[id_order(rows[:, 0])]
+        return tuple(np.ascontiguousarray(rows[:, c]) for c in (slice(1, 4), slice(4, 7), 7, 8))
+
+    def start_spread(self, ids, x, v, radius) -> np.ndarray:
+        """GasPhase.start from every rank's own particles; returns their drag state (the rows of
+        theirs in the whole: the drag state is taken particle by particle)."""
+        self.start(*self._everyone(ids, x, v, radius)[:3])
+        return self.drag_state(x, v, radius)
+
+    def step_spread(self, ids, x, v, radius, k) -> np.ndarray:
+        """GasPhase.step with the particles spread over the ranks (k: the drag coefficients of this
+        rank's own particles); returns their new drag state."""
+        self.advance(*self._everyone(ids, x, v, radius, k))
+        return self.drag_state(x, v, radius)
+
+    def sync(self) -> None:
+        """Every rank holds the whole state: nothing to gather."""
+
+
 class SlabGasPhase(GasPhase):
     """GasPhase whose steps are taken by all ranks of `comm` on slabs of cell rows."""
 
@@ -101,16 +160,16 @@ class SlabGasPhase(GasPhase):
         super().restore(state)
         self.slab = GasSlab.from_state(self.grid, state, self.comm, self.bounds)
 
-    def start_slabs(self, ids, x, v, radius) -> np.ndarray:
+    def start_spread(self, ids, x, v, radius) -> np.ndarray:
         """The gas switched on (GasPhase.start) from every rank's own particles; returns their drag
         state."""
         self.state = GasState.new(self.grid, self._gather_rows(self._deposit(ids, x, v, radius)[0]),
                                   self.props.inlet_velocity)
         self.slab = GasSlab.from_state(self.grid, self.state, self.comm, self.bounds)
         self._refresh()
-        return self.step_slabs(ids, x, v, radius, self.drag_state(x, v, radius)[:, 0])
+        return self.step_spread(ids, x, v, radius, self.drag_state(x, v, radius)[:, 0])
 
-    def step_slabs(self, ids, x, v, radius, k) -> np.ndarray:
+    def step_spread(self, ids, x, v, radius, k) -> np.ndarray:
         """GasPhase.step with the particles spread over the ranks (k: the drag coefficients of this
         rank's own particles); returns their new drag state."""
         eps, hits, kx, kvx, ky, kvy = self._deposit(ids, x, v, radius, k)
@@ -149,9 +208,7 @@ class SlabGasPhase(GasPhase):
         g, comm, me = self.grid, self.comm, self.comm.rank
         with_drag = k is not None
         row = self._cell_rows(x)
-        packed = np.empty((len(ids), PARTICLE_COLUMNS))  # id (exact: below 2**53), x, v, R, K_i
-        packed[:, 0], packed[:, 1:4], packed[:, 4:7], packed[:, 7] = ids, x, v, radius
-        packed[:, 8] = k if with_drag else 0.0
+        packed = particle_rows(ids, x, v, radius, k)
         chosen = [(row >= self.bounds[r] - 1) & (row <= self.bounds[r + 1]) for r in range(comm.size)]
         counts = np.array([c.sum() for c in chosen], dtype=np.int64)
         coming = comm.alltoall_counts(counts, kind="gas particles")

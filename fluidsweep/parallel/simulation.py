@@ -1,8 +1,8 @@
 """One simulation on K MPI ranks: slabs of particles with ghosts, the same steps as a serial run.
 
 `ParallelSimulation` is a `Stepper` (engine.simulation) composed of the serial stepper's `Setup`
-and `schedule`, this rank's `ghosts.SlabParticles` and the gas on slabs of cell rows
-(`gas_phase.SlabGasPhase`). The DEM steps between list builds run compiled with their exchanges
+and `schedule`, this rank's `ghosts.SlabParticles` and the gas (`gas_phase`: whole on every rank,
+or on slabs of cell rows). The DEM steps between list builds run compiled with their exchanges
 (`slab_step.slab_steps`, MPI called from numba); each step:
 
 1. half kick and drift of the owned particles (whether that drift calls for a list build or fails
@@ -18,8 +18,8 @@ and `schedule`, this rank's `ghosts.SlabParticles` and the gas on slabs of cell 
 
 The pair list is sorted by global pair key, so every particle's force is summed in the same order
 as on one rank: a run on K ranks repeats the serial run bit for bit (tests/mpi/test_parallel.py).
-The gas's cell rows are split over the ranks too (`gas_phase`, `gas_slabs`), with the serial
-numbers.
+The gas is stepped whole on every rank or on slabs of its cell rows ([parallel] gas,
+`gas_phase`), with the serial numbers either way.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from fluidsweep.engine.simulation import (
     schedule,
 )
 from fluidsweep.parallel import slab_step
-from fluidsweep.parallel.gas_phase import SlabGasPhase
+from fluidsweep.parallel.gas_phase import spread_gas_phase
 from fluidsweep.parallel.ghosts import OWNED_FIELDS, SlabParticles
 from fluidsweep.parallel.slabs import decompose, particle_work
 from fluidsweep.scene import SCHEMA
@@ -53,14 +53,15 @@ class ParallelSimulation:
         self.root = comm.root
         self.ranks = comm.size
         # the state is the same on every rank
-        setup = attach_setup(self, scene, state, gas_state, lambda s, dt: SlabGasPhase(s, dt, comm))
+        options = {**DEFAULTS, **(scene.get("parallel") or {})}
+        setup = attach_setup(self, scene, state, gas_state,
+                             lambda s, dt: spread_gas_phase(s, dt, comm, options["gas"]))
         state = self.state
         self.hi = setup.box.hi
         self._local_counts = np.zeros(3)  # contacts (latest), bridges formed, ruptured here
         self._local_walls = np.zeros(2)  # wall bridges formed, ruptured here
         self._loops = {}  # slab_steps' machine code by (wet, gas on)
         self.step_reductions = 0  # the step loop's reductions (one a step, one an entry)
-        options = {**DEFAULTS, **(scene.get("parallel") or {})}
         r_max = float(state.radius.max()) if state.n else scene["particles"]["radius"]
         ghost_range = 2.0 * r_max + setup.stepping.reach
         work = particle_work(state.n, state.pairs, (state.hist != 0.0).any(axis=1))
@@ -110,11 +111,11 @@ class ParallelSimulation:
                                                      self._film(self.bridge))
 
     def gas_start(self) -> None:
-        self.slab.loc["gas_drag"] = self.gas.start_slabs(*self.slab.owned())
+        self.slab.loc["gas_drag"] = self.gas.start_spread(*self.slab.owned())
 
     def gas_step(self) -> None:
         sl = self.slab
-        sl.loc["gas_drag"] = self.gas.step_slabs(*sl.owned(), sl.loc["gas_drag"][:, 0])
+        sl.loc["gas_drag"] = self.gas.step_spread(*sl.owned(), sl.loc["gas_drag"][:, 0])
 
     def dem_steps(self, nsteps: int) -> None:
         """nsteps DEM steps, run by the compiled `slab_step.slab_steps` between list builds."""

@@ -57,8 +57,7 @@ def make(args, comm):
         gas = None
     if args.solver:
         data["numerics"]["gas_pressure_solver"] = args.solver
-    if args.threshold:
-        data["parallel"] = {"rebalance_threshold": args.threshold}
+    data["parallel"] = {"gas": args.gas} | ({"rebalance_threshold": args.threshold} if args.threshold else {})
     scene = Scene.from_dict(data)
     if args.serial:
         from fluidsweep.engine import Simulation
@@ -102,6 +101,7 @@ def main() -> None:
     p.add_argument("--phases", action="store_true", help="cycle counters in the step loop")
     p.add_argument("--solver", default="", help="numerics.gas_pressure_solver")
     p.add_argument("--threshold", type=float, default=0.0, help="parallel.rebalance_threshold")
+    p.add_argument("--gas", default="replicated", choices=["replicated", "slabs"], help="parallel.gas")
     args = p.parse_args()
     comm = world()
     if not args.serial and comm.size == 1:
@@ -127,6 +127,10 @@ def main() -> None:
 
         for name in ("step", "void_fraction", "gas_coefficients"):
             timed(gp, name, name)
+        timed(g, "drag_state", "drag state")
+    elif g is not None and args.gas == "replicated":
+        timed(comm, "allgatherv", "particles gathered")
+        timed(g, "advance", "whole gas step")
         timed(g, "drag_state", "drag state")
     elif g is not None:
         timed(comm, "exchange", "point-to-point messages")

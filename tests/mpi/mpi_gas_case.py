@@ -99,12 +99,13 @@ def run_coupled_serial(case: dict) -> dict:
     return {"drag": np.array(drag), "p": s.p, "ux": s.ux, "uy": s.uy, "eps": s.eps, "eps_old": s.eps_old}
 
 
-def run_coupled_slabs(case: dict, comm) -> dict | None:
-    """The coupled case on the ranks of comm: the drag states in id order, the root's state, the
-    bytes of gas fields each rank received at each step and the cell rows its particles spanned."""
-    from fluidsweep.parallel.gas_phase import SlabGasPhase
+def run_coupled_slabs(case: dict, comm, mode: str = "slabs") -> dict | None:
+    """The coupled case on the ranks of comm ([parallel] gas = mode): the drag states in id order,
+    the root's state, the bytes of gas fields each rank received at each step and the cell rows
+    its particles spanned."""
+    from fluidsweep.parallel.gas_phase import spread_gas_phase
 
-    gas = SlabGasPhase(case["scene"], DEM_DT, comm)
+    gas = spread_gas_phase(case["scene"], DEM_DT, comm, mode)
     positions = coupled_positions(case)
     y0 = positions[0][0][:, 1]
     faces = np.quantile(y0, np.linspace(0, 1, comm.size + 1)[1:-1])
@@ -115,9 +116,9 @@ def run_coupled_slabs(case: dict, comm) -> dict | None:
     for n, (x, v) in enumerate(positions):
         comm.received.clear()
         if n == 0:
-            d = gas.start_slabs(ids, x[mine], v[mine], radius)
+            d = gas.start_spread(ids, x[mine], v[mine], radius)
         else:
-            d = gas.step_slabs(ids, x[mine], v[mine], radius, d[:, 0])
+            d = gas.step_spread(ids, x[mine], v[mine], radius, d[:, 0])
         received.append(comm.received["gas fields"] if n else 0)
         fresh.append(gas.state.p is not None)
         if n == SYNC_AFTER:
@@ -194,9 +195,10 @@ def main(outfile: str, labels: list[str]) -> None:
                 res = run_slabs(case, comm, row_bounds(name, case["grid"].ny, comm.size), controls)
                 if res is not None:
                     results.update({f"{label}/{name}/{key}": value for key, value in res.items()})
-        res = run_coupled_slabs(coupled(), comm)
-        if res is not None:
-            results.update({f"coupled/{key}": value for key, value in res.items()})
+        for mode in ("slabs", "replicated"):
+            res = run_coupled_slabs(coupled(), comm, mode)
+            if res is not None:
+                results.update({f"coupled-{mode}/{key}": value for key, value in res.items()})
         if comm.root:
             np.savez(outfile, ranks=comm.size, **results)
     except Exception as exc:  # noqa: BLE001 - every rank must stop, not wait in a collective

@@ -15,8 +15,8 @@ def test_quick_scaling_bench(tmp_path, mpirun):
     assert dem["mode"].tolist() == ["serial", "K-rank code", "2 ranks", "serial, two at once"]
     assert (dem["us_per_step"] > 0).all()
     strong = pd.read_csv(tmp_path / "strong.csv")
-    assert strong["run"].tolist() == ["1 rank(s)", "2 rank(s)", "serial, two at once"]
-    assert strong["ranks"].tolist() == [1, 2, 2] and (strong["ms_per_step"] > 0).all()
+    assert strong["run"].tolist() == ["1 rank", "2 ranks", "2 ranks, gas on slabs", "serial, two at once"]
+    assert strong["ranks"].tolist() == [1, 2, 2, 2] and (strong["ms_per_step"] > 0).all()
     volume = pd.read_csv(tmp_path / "bytes.csv").set_index("ranks")
     kinds = ("ghost refresh", "ghost lists", "migration", "reductions", "gas particles", "gas solve",
              "gas fields")

@@ -304,18 +304,18 @@ def test_checkpoint_on_two_ranks_resumes_on_three(dry, mpirun):
     assert history(tmp / "serial") == history(out)
 
 
-@pytest.mark.parametrize("algorithm", ["simple", "piso"])
-def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun, algorithm):
-    """A fluidised bed with the gas's 13 cell rows on 3 slabs (fluidsweep/parallel/gas_phase.py):
-    the deposition and the SIMPLE or PISO step give the serial numbers, so the pressure drop and
-    the mixing are the serial run's exactly."""
+@pytest.mark.parametrize("algorithm, gas", [("simple", "slabs"), ("piso", "slabs"), ("piso", "replicated")])
+def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun, algorithm, gas):
+    """A fluidised bed with the gas's 13 cell rows on 3 slabs, or whole on each rank
+    (fluidsweep/parallel/gas_phase.py): the deposition and the SIMPLE or PISO step give the serial
+    numbers, so the pressure drop and the mixing are the serial run's exactly."""
     data = {
         "domain": {"width": 0.012, "height": 0.04, "thickness": T},
         "particles": {"count": 120},
         "gas": {"inlet_velocity": 1.5, "startup_time": 0.005},
         "numerics": {"stiffness_scale": 1e-3, "gas_substeps": 10, "gas_algorithm": algorithm},
         "run": {"settle_time": 0.01, "duration": 0.03, "output_interval": 0.002},
-        "parallel": {"slab_axis": "y"},
+        "parallel": {"slab_axis": "y", "gas": gas},
     }
     scene = write_scene(tmp_path, "gas", data)
     serial = run(scene, tmp_path / "serial", quiet=True)
@@ -415,12 +415,14 @@ def test_a_study_runs_its_cases_on_two_ranks_each(tmp_path, mpirun):
 
 
 def test_too_many_ranks_for_the_gas_rows_is_bad_input(tmp_path, mpirun):
-    """Each gas slab needs 2 cell rows: 5 rows on 3 ranks is refused, exit status 2, one message."""
+    """[parallel] gas = "slabs": each gas slab needs 2 cell rows, so 5 rows on 3 ranks is refused,
+    exit status 2, one message."""
     data = {
         "domain": {"width": 0.01, "height": 0.05, "thickness": T},
         "particles": {"count": 20},
         "gas": {"inlet_velocity": 0.5, "cells": [2, 5]},
         "run": {"duration": 0.001},
+        "parallel": {"gas": "slabs"},
     }
     proc = mpirun(3, "run", write_scene(tmp_path, "rows", data), "--out", tmp_path / "mpi", "--quiet",
                   expect=2)

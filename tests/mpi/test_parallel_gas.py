@@ -12,8 +12,9 @@ with the banded p' solve of the gathered system and (SIMPLE, PISO 3) the split m
 The coupled gas phase (`gas_phase.SlabGasPhase`, mpi_gas_case.coupled: particles on height slabs
 that do not match the gas rows) against the serial `GasPhase`: every particle's drag state after
 each gas step and the whole state gathered on rank 0 are bit-identical, and each rank receives
-exactly the field rows its own particles sample and it does not hold (at most 127 bytes of pickle
-header per message besides), so the bytes follow a rank's particles, not the grid. The deposition
+exactly the field rows its own particles sample and it does not hold (float rows, nothing besides),
+so the bytes follow a rank's particles, not the grid. With [parallel] gas = "replicated"
+(`gas_phase.ReplicatedGasPhase`) the same bits, and no field rows travel at all. The deposition
 is also tested in the coupled runs of tests/mpi/test_parallel.py.
 """
 
@@ -69,18 +70,17 @@ def expected_field_bytes(k: int) -> np.ndarray:
 
 
 def assert_coupled_bytes(res: dict, k: int):
-    expected = expected_field_bytes(k)
-    assert np.all(res["received"] >= expected)
-    assert np.all(res["received"] <= expected + 127 * (k - 1))
+    np.testing.assert_array_equal(res["received"], expected_field_bytes(k))  # float rows, no headers
     # the root's fields: at every step until the first sync, then only at a sync
     fresh = np.zeros((k, cases.COUPLED_STEPS + 1), bool)
     fresh[0, :cases.SYNC_AFTER + 1] = True
     np.testing.assert_array_equal(res["fresh"], fresh)
 
 
-def test_one_rank_gas_phase_is_the_serial_one(coupled_serial):
-    res = cases.run_coupled_slabs(cases.coupled(), SerialComm())
-    assert_coupled_as_serial(res, coupled_serial, "1 rank")
+@pytest.mark.parametrize("mode", ["slabs", "replicated"])
+def test_one_rank_gas_phase_is_the_serial_one(coupled_serial, mode):
+    res = cases.run_coupled_slabs(cases.coupled(), SerialComm(), mode)
+    assert_coupled_as_serial(res, coupled_serial, f"1 rank, gas {mode}")
 
 
 @pytest.fixture(scope="module")
@@ -121,9 +121,14 @@ def test_k_ranks_give_the_serial_step(serial, coupled_serial, tmp_path, k, mpiru
         assert len(res["bounds"]) == k + 1
         assert_same_as_serial(res, serial[label, name], f"{label} {name} on {k} ranks")
         assert int(res["halo_mismatches"]) == 0
-    res = {key.removeprefix("coupled/"): data[key] for key in data.files if key.startswith("coupled/")}
-    assert_coupled_as_serial(res, coupled_serial, f"coupled on {k} ranks")
-    assert_coupled_bytes(res, k)
+    for mode in ("slabs", "replicated"):
+        res = {key.removeprefix(f"coupled-{mode}/"): data[key] for key in data.files
+               if key.startswith(f"coupled-{mode}/")}
+        assert_coupled_as_serial(res, coupled_serial, f"coupled, gas {mode}, on {k} ranks")
+        if mode == "slabs":
+            assert_coupled_bytes(res, k)
+        else:  # every rank holds the whole gas: no field rows travel, and the root's state is fresh
+            assert not res["received"].any() and res["fresh"].all()
 
 
 def test_layout_of_the_slabs():
