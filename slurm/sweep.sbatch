@@ -17,6 +17,11 @@ logs="$out/dask-$SLURM_JOB_ID"
 mkdir -p "$logs"
 scheduler="$logs/scheduler.json"
 export DASK_DISTRIBUTED__SCHEDULER__HTTP__ROUTES='[]'  # no HTTP routes without the dashboard
+# Dask's housekeeping slowed (fluidsweep.sweep.execute.QUIET_DASK): its wake-ups cost the cases
+export DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s
+export DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL=5s
+export DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL=2s
+export DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False
 python -m distributed.cli.dask_scheduler --scheduler-file "$scheduler" --port 0 \
     --no-dashboard --dashboard-address 127.0.0.1:0 >"$logs/scheduler.log" 2>&1 &
 scheduler_pid=$!
