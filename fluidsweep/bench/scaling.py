@@ -402,14 +402,15 @@ DEM_COLUMNS = {"case": "case", "n": "N", "code": "code", "mode": "run", "ranks":
 
 def main(args) -> int:
     out = Path(args.out)
-    sections = []
     if "dem" in args.parts:
         rows = dem_main(args, out)
         write_csv(out / "dem.csv", rows)
-        sections += ["## DEM alone (no gas)", markdown(rows, DEM_COLUMNS)]
+        (out / "scaling-dem.md").write_text("## DEM alone (no gas)\n\n" + markdown(rows, DEM_COLUMNS))
     if "coupled" in args.parts:
-        sections += coupled_main(args, out)
-    text = "\n\n".join(sections) + "\n"
+        (out / "scaling-coupled.md").write_text("\n\n".join(coupled_main(args, out)))
+    # scaling.md: both parts, the one not run this time as its last run left it
+    parts = [out / f"scaling-{part}.md" for part in ("dem", "coupled")]
+    text = "\n\n".join(p.read_text() for p in parts if p.is_file()) + "\n"
     (out / "scaling.md").write_text(text)
     print(text)
     return 0
