@@ -89,8 +89,8 @@ def mpiexec(k: int, *runs: list, timeout: float = 3600) -> None:
     the machine's ceiling, `TWO_AT_ONCE`)."""
     cmds = [[*mpiexec_command(k, oversubscribe=True), sys.executable, *map(str, args)] for args in runs]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for cmd in cmds]
-    for cmd, proc in zip(cmds, procs, strict=True):
-        _, err = proc.communicate(timeout=timeout)
+    errors = [proc.communicate(timeout=timeout)[1] for proc in procs]  # every run ends before a raise
+    for cmd, proc, err in zip(cmds, procs, errors, strict=True):
         if proc.returncode:
             raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}:\n{err[-4000:]}")
 
@@ -124,14 +124,13 @@ def bed_slabs(bed: Path) -> int:
 
 def measure(bed: Path, k: int, steps: int, warmup: int, result: Path, solver: str = "",
             gas: str = "replicated") -> dict:
-    mpiexec(k, ["-m", "fluidsweep.bench.scaling", bed, steps, warmup, result, solver, gas])
-    return json.loads(result.read_text())
+    return measure_at_once(bed, k, steps, warmup, [result], solver, gas)[0]
 
 
-def measure_pair(bed: Path, steps: int, warmup: int, results: list[Path]) -> list[dict]:
-    """Two 1-rank measurements at once (`TWO_AT_ONCE`)."""
-    mpiexec(1, *[["-m", "fluidsweep.bench.scaling", bed, steps, warmup, r, "", "replicated"]
-                 for r in results])
+def measure_at_once(bed: Path, k: int, steps: int, warmup: int, results: list[Path], solver: str = "",
+                    gas: str = "replicated") -> list[dict]:
+    """One `worker` run on k ranks per result file, all at the same time (two: `TWO_AT_ONCE`)."""
+    mpiexec(k, *[["-m", "fluidsweep.bench.scaling", bed, steps, warmup, r, solver, gas] for r in results])
     return [json.loads(r.read_text()) for r in results]
 
 
@@ -145,10 +144,8 @@ def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "",
     from fluidsweep.scene import Scene
 
     comm = world()
-    scene = Scene.from_toml(bed / "scene.toml")
-    if solver:
-        scene = Scene.from_dict(scene.to_dict(), {"numerics.gas_pressure_solver": solver})
-    scene = Scene.from_dict(scene.to_dict() | {"parallel": {"gas": gas}})
+    overrides = {"parallel.gas": gas} | ({"numerics.gas_pressure_solver": solver} if solver else {})
+    scene = Scene.from_toml(bed / "scene.toml", overrides)
     state, _ = read_checkpoint(bed / "checkpoint.h5")
     gas = read_gas_checkpoint(bed / "checkpoint.h5")
     if comm.size > 1:
@@ -196,7 +193,7 @@ def worker(bed: Path, steps: int, warmup: int, result: Path, solver: str = "",
 
 DEM_CASES = (("collapse", 2000), ("settled", 2000), ("settled", 20000))
 # The serial engine; ParallelSimulation on 1 and 2 ranks; and two serial runs at once. This VM's two
-# cores do not give twice one core's rate: two copies of a serial run at once each run 10-15 %
+# cores do not give twice one core's rate: two copies of a serial run at once each run up to 15 %
 # slower than one alone (memory and cache shared, or the host's scheduling), so T_serial /
 # T_two-at-once is the most a 2-rank efficiency can reach here before any MPI cost.
 TWO_AT_ONCE = "serial, two at once"
@@ -432,7 +429,7 @@ def coupled_main(args, out: Path) -> list[str]:
         for i, (label, k, mode, _) in enumerate(runs if r % 2 == 0 else runs[::-1]):
             stem = work / f"time-{r}-{i}"
             if label == TWO_AT_ONCE:
-                ms = measure_pair(bed, steps, warmup, [work / f"{stem.name}-{c}.json" for c in (0, 1)])
+                ms = measure_at_once(bed, 1, steps, warmup, [work / f"{stem.name}-{c}.json" for c in (0, 1)])
             else:
                 ms = [measure(bed, k, steps, warmup, stem.with_suffix(".json"), gas=mode)]
             times[label].append(statistics.mean(m["seconds"] / m["steps"] for m in ms))

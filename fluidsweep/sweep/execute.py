@@ -36,7 +36,7 @@ def run_study(
 # Dask's housekeeping, slowed for workers that each wait on one long case at a time. With
 # distributed's defaults (a 20 ms event-loop tick check, a 10 ms statistical profiler, memory checks
 # every 100 ms, the system monitor every 500 ms) an idle local cluster of one worker took 5.9 % of a
-# core (the scheduler and client 3.2 %, the worker 2.7 %); with these 0.8 %. That time is taken
+# core (the scheduler and client 3.2 %, the worker 2.7 %); with these 0.7 %. That time is taken
 # from the cases, and its wake-ups jitter an MPI case's lockstep steps.
 QUIET_DASK = {
     "distributed.admin.tick.interval": "1s",

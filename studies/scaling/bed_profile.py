@@ -4,7 +4,7 @@
 wall-clock wrappers around the stepper's stages: the DEM steps (their list builds apart), and in
 each gas step the wait at its start (a barrier: the ranks' skew), the deposition (its messages
 apart), the slab step, the field refresh and the drag state. --phases swaps in the step loop with
-cycle counters (`kstep_profile.profiled_steps`): kick and drift, the ghost refresh, the forces,
+cycle counters (`kstep_profile.profile_loop`): kick and drift, the ghost refresh, the forces,
 kick and look-ahead, and the reduction (the wait for the slower rank). Per rank it prints ms per
 DEM step, its particles, list pairs, contacts (touching now) and slab faces.
 
@@ -27,23 +27,14 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from kstep_profile import PHASES, counter_hz, profile_loop, timed  # noqa: E402
+
 from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint
 from fluidsweep.parallel.comm import MpiComm, world
 from fluidsweep.scene import Scene
 
 T = defaultdict(float)
-
-
-def timed(owner, name: str, label: str) -> None:
-    plain = getattr(owner, name)
-
-    def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
-        out = plain(*args, **kwargs)
-        T[label] += time.perf_counter() - t0
-        return out
-
-    setattr(owner, name, wrapper)
 
 
 def make(args, comm):
@@ -55,10 +46,10 @@ def make(args, comm):
         data.pop("gas", None)
         data["run"] = dict(data["run"], settle_time=0.0)
         gas = None
-    if args.solver:
-        data["numerics"]["gas_pressure_solver"] = args.solver
-    data["parallel"] = {"gas": args.gas} | ({"rebalance_threshold": args.threshold} if args.threshold else {})
-    scene = Scene.from_dict(data)
+    overrides = {"parallel.gas": args.gas} | (
+        {"numerics.gas_pressure_solver": args.solver} if args.solver else {}) | (
+        {"parallel.rebalance_threshold": args.threshold} if args.threshold else {})
+    scene = Scene.from_dict(data, overrides)
     if args.serial:
         from fluidsweep.engine import Simulation
 
@@ -66,29 +57,6 @@ def make(args, comm):
     from fluidsweep.parallel.simulation import ParallelSimulation
 
     return ParallelSimulation(scene, state, gas, comm)
-
-
-def with_phases(sim, t_phase):
-    """The stepper's compiled loop replaced by the cycle-counting copy (kstep_profile)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    import kstep_profile as kp
-
-    from fluidsweep.dem.integrate import entry_point
-
-    def compiled(bridge, drag):
-        sl, setup = sim.slab, sim.setup
-        args = (sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, bridge, drag,
-                sim._film(bridge), sim._walls(bridge), sl.halo, 0, False, t_phase)
-        code = entry_point(kp.profiled_steps, *args)
-        return lambda *a: code(*a, t_phase)
-
-    sim._loops.clear()
-    sim._compiled = compiled
-    kp.now()
-    t0, c0 = time.perf_counter(), kp.now()
-    while time.perf_counter() < t0 + 0.2:
-        pass
-    return kp.PHASES, float(kp.now() - c0) / (time.perf_counter() - t0)
 
 
 def main() -> None:
@@ -109,7 +77,7 @@ def main() -> None:
 
         comm = MpiComm(MPI.COMM_WORLD.Clone())
     sim = make(args, comm)
-    timed(sim, "dem_steps", "DEM steps")
+    timed(sim, "dem_steps", T, "DEM steps")
     plain_gas = sim.gas_step
 
     def gas_step():
@@ -126,22 +94,25 @@ def main() -> None:
         import fluidsweep.coupling.gas_phase as gp
 
         for name in ("step", "void_fraction", "gas_coefficients"):
-            timed(gp, name, name)
-        timed(g, "drag_state", "drag state")
+            timed(gp, name, T)
+        timed(g, "drag_state", T, "drag state")
     elif g is not None and args.gas == "replicated":
-        timed(comm, "allgatherv", "particles gathered")
-        timed(g, "advance", "whole gas step")
-        timed(g, "drag_state", "drag state")
+        timed(comm, "allgatherv", T, "particles gathered")
+        timed(g, "advance", T, "whole gas step")
+        timed(g, "drag_state", T, "drag state")
     elif g is not None:
-        timed(comm, "exchange", "point-to-point messages")
-        timed(g, "_deposit", "deposition")
-        timed(g.slab, "step", "slab step")
-        timed(g, "_sample_fields", "field refresh")
-        timed(g, "drag_state", "drag state")
+        timed(comm, "exchange", T, "point-to-point messages")
+        timed(g, "_deposit", T, "deposition")
+        timed(g.slab, "step", T, "slab step")
+        timed(g, "_sample_fields", T, "field refresh")
+        timed(g, "drag_state", T, "drag state")
     if not args.serial:
-        timed(sim.slab, "build", "list builds")
+        timed(sim.slab, "build", T, "list builds")
     t_phase = np.zeros(6)
-    names, hz = with_phases(sim, t_phase) if args.phases else ((), 1.0)
+    names, hz = ((), 1.0)
+    if args.phases:
+        profile_loop(sim, t_phase)
+        names, hz = PHASES, counter_hz()
     sim.advance(args.warmup)
     T.clear()
     t_phase[:] = 0.0

@@ -135,6 +135,31 @@ def lockstep(handles, send, recv, checks, agreed, dest, source, n):
         allreduce_max(handles, checks, agreed)
 
 
+def counter_hz() -> float:
+    """The cycle counter's rate, against perf_counter over 0.2 s (`now` compiled first)."""
+    now()
+    t0, c0 = time.perf_counter(), now()
+    while time.perf_counter() < t0 + 0.2:
+        pass
+    return float(now() - c0) / (time.perf_counter() - t0)
+
+
+def profile_loop(sim, t) -> None:
+    """Make the K-rank stepper `sim` run `profiled_steps` instead of `slab_steps`, adding each
+    phase's cycles into t[0:6]."""
+    from fluidsweep.dem.integrate import entry_point
+
+    def compiled(bridge, drag):
+        sl, setup = sim.slab, sim.setup
+        args = (sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, bridge, drag,
+                sim._film(bridge), sim._walls(bridge), sl.halo, 0, False, t)
+        code = entry_point(profiled_steps, *args)
+        return lambda *a: code(*a, t)
+
+    sim._loops.clear()  # the constructor compiled the plain loop
+    sim._compiled = compiled
+
+
 def timed(owner, name, totals, key=None):
     """Wrap owner.name so that its wall time is added into totals[key or name]."""
     plain = getattr(owner, name)
@@ -177,11 +202,7 @@ def worker(mode, positions, youngs, dt, warmup, steps, result):
     from fluidsweep.parallel.comm import MpiComm
 
     comm = MpiComm(MPI.COMM_WORLD.Clone())
-    now()  # compiled before any clock runs; then the counter's rate
-    t0, c0 = time.perf_counter(), now()
-    while time.perf_counter() < t0 + 0.2:
-        pass
-    hz = float(now() - c0) / (time.perf_counter() - t0)
+    hz = counter_hz()
     out = {"mode": mode, "ranks": comm.size, "steps": steps}
     builds = {}
     if mode != "serial":
@@ -205,16 +226,7 @@ def worker(mode, positions, youngs, dt, warmup, steps, result):
     if mode != "serial":  # the profiled loop, from the same start
         t = np.zeros(6)
         sim2 = make_sim(mode, positions, youngs, dt, comm)
-
-        def compiled(bridge, drag, sim=sim2):
-            from fluidsweep.dem.integrate import entry_point
-
-            sl, setup = sim.slab, sim.setup
-            args = (sl.particles, sl.lists, setup.box, setup.stepping, setup.contact, bridge, drag,
-                    sim._film(bridge), sim._walls(bridge), sl.halo, 0, False, t)
-            code = entry_point(profiled_steps, *args)
-            return lambda *a: code(*a, t)
-        sim2._compiled = compiled
+        profile_loop(sim2, t)
         sim2.advance(warmup)
         t[:] = 0.0
         seconds2 = clocked(comm, sim2, steps)
