@@ -172,11 +172,9 @@ def worker(scene_file: Path, start_file: Path, window: float, result: Path) -> N
 
     comm = world()
     if comm.size == 1:  # the K-rank code on one rank, not the serial engine
-        from mpi4py import MPI
+        from fluidsweep.parallel.comm import mpi_world
 
-        from fluidsweep.parallel.comm import MpiComm
-
-        comm = MpiComm(MPI.COMM_WORLD.Clone())
+        comm = mpi_world()
     state, _ = read_checkpoint(start_file)
     sim = ParallelSimulation(Scene.from_toml(scene_file), state, read_gas_checkpoint(start_file), comm)
     sim.advance(sim.gas.substeps if sim.gas is not None else 1)  # untimed: the gas kernels' first call

@@ -235,7 +235,7 @@ def dem_worker(positions: Path, youngs: float, dt: float, steps: int, mode: str,
     from fluidsweep.bench import dem
     from fluidsweep.dem.state import DemState
     from fluidsweep.engine import Simulation
-    from fluidsweep.parallel.comm import MpiComm, world
+    from fluidsweep.parallel.comm import mpi_world, world
     from fluidsweep.parallel.simulation import ParallelSimulation
 
     x = np.load(positions)
@@ -247,9 +247,7 @@ def dem_worker(positions: Path, youngs: float, dt: float, steps: int, mode: str,
         sim = Simulation(scene, state)
     else:
         if comm.size == 1:
-            from mpi4py import MPI
-
-            comm = MpiComm(MPI.COMM_WORLD.Clone())
+            comm = mpi_world()
         sim = ParallelSimulation(scene, state, None, comm)  # compiled in the constructor
     comm.max_(np.zeros(1))
     t0 = time.perf_counter()

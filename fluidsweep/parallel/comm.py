@@ -41,10 +41,18 @@ def world() -> SerialComm | MpiComm:
     """This run's communicator: MPI's when launched on several ranks, else the serial stand-in."""
     if not launched_by_mpi():
         return SerialComm()
-    from mpi4py import MPI
+    from fluidsweep.parallel.native import mpi
 
-    comm = MPI.COMM_WORLD
+    comm = mpi().COMM_WORLD
     return MpiComm(comm.Clone()) if comm.Get_size() > 1 else SerialComm()
+
+
+def mpi_world() -> MpiComm:
+    """MPI's communicator even on one rank: the K-rank code run on one rank (the benchmarks'
+    measure of its overhead against the serial engine)."""
+    from fluidsweep.parallel.native import mpi
+
+    return MpiComm(mpi().COMM_WORLD.Clone())
 
 
 class SerialComm:
@@ -102,15 +110,15 @@ class MpiComm:
     """
 
     def __init__(self, comm):
-        from mpi4py import MPI
+        from fluidsweep.parallel.native import mpi
 
-        self._mpi = MPI
+        self._mpi = mpi()
         self.comm = comm
         self.rank = comm.Get_rank()
         self.size = comm.Get_size()
         self.root = self.rank == 0
-        self.left = self.rank - 1 if self.rank > 0 else MPI.PROC_NULL
-        self.right = self.rank + 1 if self.rank < self.size - 1 else MPI.PROC_NULL
+        self.left = self.rank - 1 if self.rank > 0 else self._mpi.PROC_NULL
+        self.right = self.rank + 1 if self.rank < self.size - 1 else self._mpi.PROC_NULL
         self.counting = False
         self.received = Counter()
         self._native = None

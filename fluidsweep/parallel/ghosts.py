@@ -73,6 +73,8 @@ class SlabParticles:
         self.stepped = ("x", "v", "w", "liquid") if conserve else ("x", "v", "w")
         self.width = 3 * 3 + conserve
         self.rebalances = 0
+        self.work = 0.0  # this rank's `particle_work` on the lists of the last build
+        self.work_by_rank = None  # every rank's, as the last migration's counts brought them
         self.n_own = int(mine.sum())
         self.loc = {name: getattr(state, name)[mine].copy() for name in OWNED_FIELDS}
         self.all = None
@@ -115,15 +117,17 @@ class SlabParticles:
         self.hist = carry_table(keys, table, self.pairs, a["ids"], st.n_ids)
         self.wall_list = forces.wall_candidates(a["x"][:no], a["radius"][:no], box.walls, box.lo, box.hi,
                                                 st.wall_reach)
+        self.work = float(particle_work(no, self.pairs, self.hist).sum())
         L["x_build"] = a["x"][:no].copy()
         self.inv_mass = 1.0 / L["mass"]
         self.inv_inertia = 1.0 / (0.4 * L["mass"] * L["radius"] ** 2)
         self.wall_hist = np.ascontiguousarray(L["wall_hist"]).reshape(-1, 3)
         L["wall_bridge"] = np.ascontiguousarray(L["wall_bridge"])  # the steps write it (WallBridges)
         width = self.width
-        self.halo = Halo(comm.native_handles(), comm.left, comm.right, no, self.n_from_left, self.send_left,
-                         self.send_right, np.empty((len(self.send_left), width)),
-                         np.empty((len(self.send_right), width)), np.empty((self.n_from_left, width)),
+        self.halo = Halo(comm.native_handles(), comm.left, comm.right, comm.rank % 2 == 0, no,
+                         self.n_from_left, self.send_left, self.send_right,
+                         np.empty((len(self.send_left), width)), np.empty((len(self.send_right), width)),
+                         np.empty((self.n_from_left, width)),
                          np.empty((self.n_from_right, width)), np.zeros(3), np.zeros(3))
         self.change = np.zeros(n_all)  # the conserved liquid's scratch (records.Film)
         self.owned_views = (a["x"][:no], a["v"][:no], a["w"][:no], self.f[:no], self.tq[:no])
@@ -146,22 +150,27 @@ class SlabParticles:
         """Send each owned particle that left the slab, with the history of all its pairs, to the
         rank that owns its position now; returns the merged history table.
 
-        The counts (particles, history rows) go to every rank first (`alltoall_counts`); each
-        message is then the particles' packed rows, the keys' bits and the history rows."""
+        The counts (particles, history rows) go to every rank first (`alltoall_counts`), and with
+        them this rank's work at the last build (its float64 bits), which the next build's
+        rebalance check reads; each message is then the particles' packed rows, the keys' bits and
+        the history rows."""
         L, comm, n_ids = self.loc, self.comm, self.stepping.n_ids
         dest = self.slabs.owner(L["x"][:, self.slabs.axis])
         leaving = np.nonzero(dest != comm.rank)[0]
-        counts = np.zeros((comm.size, 2), dtype=np.int64)
+        counts = np.zeros((comm.size, 3), dtype=np.int64)
+        counts[:, 2] = np.float64(self.work).view(np.int64)
         send = {}
         first_id, second_id = keys // n_ids, keys % n_ids
         for r in np.unique(dest[leaving]):
             sel = leaving[dest[leaving] == r]
             moving = L["ids"][sel]
             rows = np.nonzero(np.isin(first_id, moving) | np.isin(second_id, moving))[0]
-            counts[r] = len(sel), len(rows)
+            counts[r, :2] = len(sel), len(rows)
             send[int(r)] = np.concatenate((pack(L, OWNED_FIELDS, sel).ravel(), keys[rows].view(np.float64),
                                            table[rows].ravel()))
         arriving = comm.alltoall_counts(counts)
+        self.work_by_rank = arriving[:, 2].copy().view(np.float64)
+        arriving = arriving[:, :2]
         width, hist_width = row_width(L, OWNED_FIELDS), table.shape[1]
         sizes = {r: int(n * width + h * (1 + hist_width)) for r, (n, h) in enumerate(arriving) if n}
         if not sizes and not len(leaving):  # nothing moves here
@@ -187,20 +196,20 @@ class SlabParticles:
         return keys, np.ascontiguousarray(table)
 
     def _rebalance_if_needed(self) -> None:
-        """Move the faces when the busiest slab's work exceeds the threshold times the mean."""
-        if self.options["balance"] == "even":
+        """Move the faces when the busiest slab's work exceeds the threshold times the mean.
+
+        The check reads every rank's work as the last migration brought it (a build old, no message
+        of its own); only a move gathers the work histogram."""
+        if self.options["balance"] == "even" or self.work_by_rank is None:
             return
-        no = self.n_own
-        work = particle_work(no, self.pairs, (self.hist != 0.0).any(axis=1))
-        per_rank = np.zeros(self.comm.size)
-        per_rank[self.comm.rank] = work.sum()
-        per_rank = self.comm.sum_(per_rank)
-        current = self.slabs.imbalance(per_rank)
+        current = self.slabs.imbalance(self.work_by_rank)
         if current <= self.options["rebalance_threshold"]:
             return
-        axis = self.slabs.axis
+        no, axis = self.n_own, self.slabs.axis
+        work = particle_work(no, self.pairs, self.hist)
         edges = bins(self.box.hi[axis], self.ghost_range)
         coord = self.all["x"][:no, axis]
+        current = self.slabs.imbalance(self.comm.sum_(slab_work(coord, work, self.slabs.bounds)))
         hist = self.comm.sum_(work_histogram(coord, work, edges))
         bounds = place_faces(hist, edges, self.comm.size, self.ghost_range)
         predicted = self.slabs.imbalance(self.comm.sum_(slab_work(coord, work, bounds)))

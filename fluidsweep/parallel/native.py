@@ -12,7 +12,8 @@ communicator, MPI_DOUBLE and MPI_MAX as an array: MPICH's handles are 32-bit int
 pointers, and the array's dtype (int32 or int64) selects the matching declarations when the
 kernel is compiled, so machine code built under one MPI is never called under the other.
 
-mpi4py is imported only by `load`, so serial runs never touch MPI.
+mpi4py is imported only by `mpi` (called by `load` and by the communicator of a K-rank run), so
+serial runs never touch MPI.
 """
 
 from __future__ import annotations
@@ -31,11 +32,28 @@ TAG = 17  # the ghost refresh's messages
 STATUS_WORDS = 8  # 64 bytes: more than MPI_Status takes in MPICH (20) and Open MPI (24)
 
 _loaded = None
+# Only a run's main thread calls MPI. mpi4py's default, MPI_THREAD_MULTIPLE, makes MPICH take a lock
+# on every call: a 3-double MPI_Allreduce between two ranks of one node took 4.3 us against 0.3 us
+# at "funneled" (MPICH 5.0.2 wheel, C ping-pong), the step loop's two MPI_Sendrecv and one
+# MPI_Allreduce 8.8 us against 4.9 us (studies/scaling/kstep_profile.py's lockstep).
+THREAD_LEVEL = "funneled"
+
+
+def mpi():
+    """mpi4py's MPI module, MPI initialised at THREAD_LEVEL (the level is set before the first
+    import, which initialises MPI)."""
+    import mpi4py
+
+    mpi4py.rc.thread_level = THREAD_LEVEL
+    from mpi4py import MPI
+
+    return MPI
+
 
 
 def library_path() -> str:
     """The MPI library mpi4py loaded (from /proc/self/maps), else the one the linker finds."""
-    from mpi4py import MPI  # noqa: F401  (loads libmpi)
+    mpi()  # loads libmpi
 
     pattern = re.compile(r"/lib(mpi|mpich|mpi_ilp64|impi)\.so[.0-9]*$")
     try:
@@ -57,7 +75,8 @@ def load(comm) -> np.ndarray:
     this module, after making the MPI library's symbols visible to numba."""
     global _loaded
     import llvmlite.binding as llvm
-    from mpi4py import MPI
+
+    MPI = mpi()
 
     if _loaded is None:
         _loaded = library_path()

@@ -64,7 +64,7 @@ class ParallelSimulation:
         self.step_reductions = 0  # the step loop's reductions (one a step, one an entry)
         r_max = float(state.radius.max()) if state.n else scene["particles"]["radius"]
         ghost_range = 2.0 * r_max + setup.stepping.reach
-        work = particle_work(state.n, state.pairs, (state.hist != 0.0).any(axis=1))
+        work = particle_work(state.n, state.pairs, state.hist)
         slabs = decompose(state.x, work, self.hi, comm.size, ghost_range, options["slab_axis"],
                           options["balance"])
         mine = slabs.owner(state.x[:, slabs.axis]) == comm.rank

@@ -2,12 +2,12 @@
 
 `slab_steps` runs one rank's share of up to n DEM steps (dem/integrate's step: half kick and
 drift, forces, half kick) between list builds, with the per-step exchanges inside the compiled
-loop (`native`): the forward ghost refresh (x, v, w of the ghosts, one MPI_Sendrecv each way) and
-one MPI_Allreduce(MAX) of three numbers. Python is entered only for a list build (migration and
+loop (`native`): the forward ghost refresh (x, v, w of the ghosts, one MPI_Sendrecv with each
+neighbour, `exchange`) and one MPI_Allreduce(MAX) of three numbers. Python is entered only for a list build (migration and
 the new ghost lists), an output or a gas step.
 
-One reduction a step instead of two: after the step's last half kick each rank computes what the
-next step's drift will give (the same operations in the same order, so the same bits:
+One reduction a step instead of two: in the pass of the step's last half kick each rank computes
+what the next step's drift will give (the same operations in the same order, so the same bits:
 `look_ahead`), and the step's reduction carries the worst overlap of this step with the
 largest displacement since the list build and the box check of the next drift. Every rank then
 knows, before it drifts, whether that drift will call for a list build or fail. On entry (after a
@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from fluidsweep.dem.integrate import LEFT_BOX, OK, OVERLAP, compute_forces, kick, kick_drift
+from fluidsweep.dem.integrate import LEFT_BOX, OK, OVERLAP, compute_forces, kick_drift
 from fluidsweep.parallel.native import allreduce_max, sendrecv
 
 BUILD = 4  # status: the drift just done needs a list build before the forces
@@ -34,6 +34,7 @@ class Halo(NamedTuple):
     mpi: np.ndarray  # native.load's handles
     left: int  # neighbour ranks (MPI_PROC_NULL at the ends)
     right: int
+    even: bool  # this rank's number is even: it exchanges with the right neighbour first
     n_own: int  # owned particles are rows [0, n_own); ghosts from the left follow, then the right's
     n_from_left: int
     send_left: np.ndarray  # owned rows that are ghosts on the left neighbour
@@ -47,18 +48,24 @@ class Halo(NamedTuple):
 
 
 @njit(cache=True)
-def look_ahead(v, f, inv_mass, half_dt, dt, x, x_build, lo, hi):
+def look_ahead(v, w, f, tq, inv_mass, inv_inertia, half_dt, dt, x, x_build, lo, hi, kick):
     """What the next step's `kick_drift` will give with the same forces, computed with its
     operations in its order (so with its bits): (the largest squared displacement since the list
-    build, 1.0 if a centre will leave the box or not be finite, else 0.0)."""
+    build, 1.0 if a centre will leave the box or not be finite, else 0.0). With `kick`, the step's
+    last half kick (`integrate.kick`, the same operations) is done first, in the same pass."""
     worst = 0.0
     out = 0.0
     for i in range(v.shape[0]):
         a = half_dt * inv_mass[i]
+        b = half_dt * inv_inertia[i]
         d2 = 0.0
         for k in range(3):
-            vk = v[i, k] + a * f[i, k]
-            xk = x[i, k] + dt * vk
+            vk = v[i, k]
+            if kick:
+                vk = vk + a * f[i, k]
+                v[i, k] = vk
+                w[i, k] += b * tq[i, k]
+            xk = x[i, k] + dt * (vk + a * f[i, k])
             d = xk - x_build[i, k]
             d2 += d * d
             if not (lo[k] <= xk <= hi[k]):
@@ -75,11 +82,22 @@ def refresh(halo, x, v, w, film):
     forming in this step draw on (the buffers then have a tenth column)."""
     _pack(x, v, w, film, halo.send_left, halo.to_left)
     _pack(x, v, w, film, halo.send_right, halo.to_right)
-    err = sendrecv(halo.mpi, halo.to_right, halo.right, halo.from_left, halo.left)
-    err |= sendrecv(halo.mpi, halo.to_left, halo.left, halo.from_right, halo.right)
+    err = exchange(halo)
     _unpack(halo.from_left, halo.n_own, x, v, w, film)
     _unpack(halo.from_right, halo.n_own + halo.n_from_left, x, v, w, film)
     return err
+
+
+@njit(cache=True)
+def exchange(halo):
+    """The refresh's messages: the packed rows to both neighbours and theirs back, one MPI_Sendrecv
+    with each, the pairs of ranks (0, 1), (2, 3), ... first, then (1, 2), (3, 4), ...: one message
+    latency on two ranks, two on more (a send right then a send left on every rank took two)."""
+    if halo.even:  # pairwise, even ranks with the right first, so both directions travel at once
+        err = sendrecv(halo.mpi, halo.to_right, halo.right, halo.from_right, halo.right)
+        return err | sendrecv(halo.mpi, halo.to_left, halo.left, halo.from_left, halo.left)
+    err = sendrecv(halo.mpi, halo.to_left, halo.left, halo.from_left, halo.left)
+    return err | sendrecv(halo.mpi, halo.to_right, halo.right, halo.from_right, halo.right)
 
 
 @njit(cache=True)
@@ -108,7 +126,8 @@ def slab_steps(p, lists, box, stepping, contact, bridge, drag, film, walls, halo
         if nsteps == 0:
             return 0, OK, -1, worst_run, contacts, formed, ruptured, refreshes, reductions
         checks[0] = 0.0
-        checks[1], checks[2] = look_ahead(vo, fo, inv_mass, half, dt, xo, x_build, lo, hi)
+        checks[1], checks[2] = look_ahead(vo, wo, fo, tqo, inv_mass, inv_inertia, half, dt, xo, x_build,
+                                          lo, hi, False)
         if allreduce_max(halo.mpi, checks, agreed) != 0:
             return steps, MPI_FAILED, -1, worst_run, contacts, formed, ruptured, refreshes, reductions
         reductions += 1
@@ -130,9 +149,9 @@ def slab_steps(p, lists, box, stepping, contact, bridge, drag, film, walls, halo
                                                            dt, no)
         formed += new
         ruptured += broken
-        kick(vo, wo, fo, tqo, inv_mass, inv_inertia, half)
         checks[0] = worst
-        checks[1], checks[2] = look_ahead(vo, fo, inv_mass, half, dt, xo, x_build, lo, hi)
+        checks[1], checks[2] = look_ahead(vo, wo, fo, tqo, inv_mass, inv_inertia, half, dt, xo, x_build,
+                                          lo, hi, True)
         if allreduce_max(halo.mpi, checks, agreed) != 0:
             return steps, MPI_FAILED, -1, worst_run, contacts, formed, ruptured, refreshes, reductions
         reductions += 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from fluidsweep.errors import DecompositionError
 
@@ -53,14 +54,23 @@ def bins(extent: float, min_width: float) -> np.ndarray:
     return np.linspace(0.0, extent, n + 1)
 
 
-def particle_work(n: int, pairs: np.ndarray, active: np.ndarray) -> np.ndarray:
+@njit(cache=True)
+def particle_work(n, pairs, hist):
     """Estimated step cost of particles 0..n-1 (`PAIR_WORK`): 1 each, plus half of each pair (i, j)
-    of `pairs` that holds it, ACTIVE_PAIR_WORK where `active` else PAIR_WORK. Indices >= n (ghosts)
-    are dropped."""
-    weight = np.where(active, ACTIVE_PAIR_WORK, PAIR_WORK)
-    ends = pairs.reshape(-1)
-    share = np.bincount(ends, weights=np.repeat(0.5 * weight, 2), minlength=n)[:n]
-    return 1.0 + share
+    of `pairs` that holds it, ACTIVE_PAIR_WORK where its `hist` row is not all zero (touching or
+    bridged) else PAIR_WORK. Indices >= n (ghosts) are dropped."""
+    work = np.ones(n)
+    for m in range(pairs.shape[0]):
+        active = False
+        for c in range(hist.shape[1]):
+            if hist[m, c] != 0.0:
+                active = True
+                break
+        half = 0.5 * ACTIVE_PAIR_WORK if active else 0.5 * PAIR_WORK
+        for end in range(2):
+            if pairs[m, end] < n:
+                work[pairs[m, end]] += half
+    return work
 
 
 def work_histogram(coord: np.ndarray, work: np.ndarray, edges: np.ndarray) -> np.ndarray:

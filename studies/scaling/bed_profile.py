@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from kstep_profile import PHASES, counter_hz, profile_loop, timed  # noqa: E402
 
 from fluidsweep.io.checkpoint import read_checkpoint, read_gas_checkpoint
-from fluidsweep.parallel.comm import MpiComm, world
+from fluidsweep.parallel.comm import mpi_world, world
 from fluidsweep.scene import Scene
 
 T = defaultdict(float)
@@ -73,9 +73,7 @@ def main() -> None:
     args = p.parse_args()
     comm = world()
     if not args.serial and comm.size == 1:
-        from mpi4py import MPI
-
-        comm = MpiComm(MPI.COMM_WORLD.Clone())
+        comm = mpi_world()
     sim = make(args, comm)
     timed(sim, "dem_steps", T, "DEM steps")
     plain_gas = sim.gas_step

@@ -11,7 +11,7 @@ wrappers around their Python calls (K-rank) or inside a copy of the serial loop;
 same start, a copy of the step loop with cycle counters (rdtsc) around its phases: kick and drift,
 the ghost refresh's packing and its MPI_Sendrecv, the forces, kick and look-ahead, and the
 reduction (which includes the wait for the slower rank: the skew). Last, a bare MPI_Sendrecv pair
-and MPI_Allreduce in lockstep, 5000 times: the latency floor.
+and MPI_Allreduce in lockstep, 5000 times (the messages of the run's last ghost lists): the latency floor.
 
 The table gives medians over the rounds in us per step; the ratios are within one run.
 """
@@ -31,9 +31,9 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from fluidsweep.dem.integrate import LEFT_BOX, OK, OVERLAP, compute_forces, kick, kick_drift
-from fluidsweep.parallel.native import allreduce_max, sendrecv
-from fluidsweep.parallel.slab_step import MPI_FAILED, _pack, _unpack, look_ahead
+from fluidsweep.dem.integrate import LEFT_BOX, OK, OVERLAP, compute_forces, kick_drift
+from fluidsweep.parallel.native import allreduce_max
+from fluidsweep.parallel.slab_step import MPI_FAILED, _pack, _unpack, exchange, look_ahead
 
 MODES = (("serial", 1), ("K-rank", 1), ("K-rank", 2))
 PHASES = ("kick+drift", "refresh pack", "sendrecv", "forces", "kick+look-ahead", "allreduce")
@@ -72,7 +72,8 @@ def profiled_steps(p, lists, box, stepping, contact, bridge, drag, film, walls, 
         if nsteps == 0:
             return 0, OK, -1, worst_run, contacts, formed, ruptured, refreshes, reductions
         checks[0] = 0.0
-        checks[1], checks[2] = look_ahead(vo, fo, inv_mass, half, dt, xo, x_build, lo, hi)
+        checks[1], checks[2] = look_ahead(vo, wo, fo, tqo, inv_mass, inv_inertia, half, dt, xo, x_build,
+                                          lo, hi, False)
         allreduce_max(halo.mpi, checks, agreed)
         reductions += 1
     while True:
@@ -92,8 +93,7 @@ def profiled_steps(p, lists, box, stepping, contact, bridge, drag, film, walls, 
             _pack(x, v, w, film, halo.send_left, halo.to_left)
             _pack(x, v, w, film, halo.send_right, halo.to_right)
             c1 = cycles()
-            err = sendrecv(halo.mpi, halo.to_right, halo.right, halo.from_left, halo.left)
-            err |= sendrecv(halo.mpi, halo.to_left, halo.left, halo.from_right, halo.right)
+            err = exchange(halo)
             c2 = cycles()
             _unpack(halo.from_left, halo.n_own, x, v, w, film)
             _unpack(halo.from_right, halo.n_own + halo.n_from_left, x, v, w, film)
@@ -110,9 +110,9 @@ def profiled_steps(p, lists, box, stepping, contact, bridge, drag, film, walls, 
         c1 = cycles()
         formed += new
         ruptured += broken
-        kick(vo, wo, fo, tqo, inv_mass, inv_inertia, half)
         checks[0] = worst
-        checks[1], checks[2] = look_ahead(vo, fo, inv_mass, half, dt, xo, x_build, lo, hi)
+        checks[1], checks[2] = look_ahead(vo, wo, fo, tqo, inv_mass, inv_inertia, half, dt, xo, x_build,
+                                          lo, hi, True)
         c2 = cycles()
         allreduce_max(halo.mpi, checks, agreed)
         c3 = cycles()
@@ -127,12 +127,11 @@ def profiled_steps(p, lists, box, stepping, contact, bridge, drag, film, walls, 
 
 
 @njit(cache=True)
-def lockstep(handles, send, recv, checks, agreed, dest, source, n):
-    """n bare rounds of the step loop's exchanges: two MPI_Sendrecv and one MPI_Allreduce."""
+def lockstep(halo, n):
+    """n bare rounds of the step loop's exchanges: the ghost refresh's messages and one MPI_Allreduce."""
     for _ in range(n):
-        sendrecv(handles, send, dest, recv, source)
-        sendrecv(handles, send, source, recv, dest)
-        allreduce_max(handles, checks, agreed)
+        exchange(halo)
+        allreduce_max(halo.mpi, halo.checks, halo.agreed)
 
 
 def counter_hz() -> float:
@@ -195,13 +194,11 @@ def clocked(comm, sim, steps):
 
 
 def worker(mode, positions, youngs, dt, warmup, steps, result):
-    from mpi4py import MPI
-
     from fluidsweep.dem import neighbors
     from fluidsweep.parallel import ghosts
-    from fluidsweep.parallel.comm import MpiComm
+    from fluidsweep.parallel.comm import mpi_world
 
-    comm = MpiComm(MPI.COMM_WORLD.Clone())
+    comm = mpi_world()
     hz = counter_hz()
     out = {"mode": mode, "ranks": comm.size, "steps": steps}
     builds = {}
@@ -231,12 +228,11 @@ def worker(mode, positions, youngs, dt, warmup, steps, result):
         t[:] = 0.0
         seconds2 = clocked(comm, sim2, steps)
         out.update(profiled_seconds=seconds2, phases=dict(zip(PHASES, (t / out["hz"]).tolist(), strict=True)))
-        handles = comm.native_handles()
-        buf = np.zeros(9 * 60)
-        lockstep(handles, buf, buf.copy(), np.zeros(3), np.zeros(3), comm.right, comm.left, 100)
+        halo = sim2.slab.halo
+        lockstep(halo, 100)
         comm.max_(np.zeros(1))
         t0 = time.perf_counter()
-        lockstep(handles, buf, buf.copy(), np.zeros(3), np.zeros(3), comm.right, comm.left, 5000)
+        lockstep(halo, 5000)
         out["lockstep_us"] = (time.perf_counter() - t0) / 5000 * 1e6
     else:  # the serial loop's list builds: the same calls timed inside advance are not reachable
         sim2 = make_sim(mode, positions, youngs, dt, comm)
@@ -302,7 +298,7 @@ def report(runs, steps):
                 row[f"r{rank} profiled total"] = median([m[rank]["profiled_seconds"] * us for m in measured])
                 for phase in PHASES:
                     row[f"r{rank} {phase}"] = median([m[rank]["phases"][phase] * us for m in measured])
-            row["lockstep sendrecv x2 + allreduce (us)"] = median([m[0]["lockstep_us"] for m in measured])
+            row["lockstep refresh + allreduce (us)"] = median([m[0]["lockstep_us"] for m in measured])
         rows[name] = row
     serial = rows["serial x1"]["total"]
     for name, row in rows.items():

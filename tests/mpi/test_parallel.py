@@ -380,10 +380,11 @@ def test_slabs_keep_the_ghost_range_and_refuse_too_many():
 
 def test_work_estimate_weighs_touching_pairs_by_their_measured_cost():
     """particle_work: a particle's own 1, half of each of its pairs (PAIR_WORK apart,
-    ACTIVE_PAIR_WORK touching or bridged); pair ends beyond the owned particles (ghosts) drop."""
+    ACTIVE_PAIR_WORK touching or bridged: a non-zero history); pair ends beyond the owned particles
+    (ghosts) drop."""
     pairs = np.array([[0, 1], [1, 2], [2, 3]])  # particle 3 a ghost of this rank
-    active = np.array([True, False, True])
-    work = particle_work(3, pairs, active)
+    hist = np.array([[1e-9, 0.0], [0.0, 0.0], [0.0, -2.0]])  # pairs 0 and 2 touching or bridged
+    work = particle_work(3, pairs, hist)
     half_apart, half_touch = 0.5 * PAIR_WORK, 0.5 * ACTIVE_PAIR_WORK
     np.testing.assert_allclose(work, [1 + half_touch, 1 + half_touch + half_apart,
                                       1 + half_apart + half_touch], rtol=1e-15)
