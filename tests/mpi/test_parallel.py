@@ -319,7 +319,8 @@ def test_gas_run_on_three_ranks_repeats_the_serial_run(tmp_path, mpirun, algorit
     }
     scene = write_scene(tmp_path, "gas", data)
     serial = run(scene, tmp_path / "serial", quiet=True)
-    mpirun(3, "run", scene, "--out", tmp_path / "mpi", "--quiet")
+    # 3 ranks on 2 cores took 250 s of the default 300 with a study running beside them
+    mpirun(3, "run", scene, "--out", tmp_path / "mpi", "--quiet", timeout=600)
     assert_same_run(tmp_path / "serial", tmp_path / "mpi")
     s = summary(tmp_path / "mpi")
     assert s["gas_cells"] == [4, 13]
