@@ -291,10 +291,11 @@ def report(runs, steps):
             row["build_pairs (1 call, us)"] = median([1e6 * m[0]["build_pairs_s"] for m in measured])
         else:
             for rank in range(k):
-                keys = sorted(measured[0][rank]["builds"])
+                keys = sorted({key for m in measured for key in m[rank]["builds"]})  # none without a build
                 for key in keys:
-                    row[f"r{rank} build: {key}"] = median([m[rank]["builds"][key] * us for m in measured])
-                row[f"r{rank} loop"] = row["total"] - row[f"r{rank} build: build"]
+                    times = [m[rank]["builds"].get(key, 0.0) * us for m in measured]
+                    row[f"r{rank} build: {key}"] = median(times)
+                row[f"r{rank} loop"] = row["total"] - row.get(f"r{rank} build: build", 0.0)
                 row[f"r{rank} profiled total"] = median([m[rank]["profiled_seconds"] * us for m in measured])
                 for phase in PHASES:
                     row[f"r{rank} {phase}"] = median([m[rank]["phases"][phase] * us for m in measured])
