@@ -19,6 +19,7 @@ serial runs never touch MPI.
 from __future__ import annotations
 
 import ctypes.util
+import os
 import re
 
 import numpy as np
@@ -35,16 +36,27 @@ _loaded = None
 # Only a run's main thread calls MPI. mpi4py's default, MPI_THREAD_MULTIPLE, makes MPICH take a lock
 # on every call: a 3-double MPI_Allreduce between two ranks of one node took 4.3 us against 0.3 us
 # at "funneled" (MPICH 5.0.2 wheel, C ping-pong), the step loop's two MPI_Sendrecv and one
-# MPI_Allreduce 8.8 us against 4.9 us (studies/scaling/kstep_profile.py's lockstep).
-THREAD_LEVEL = "funneled"
+# MPI_Allreduce 8.8 us against 4.9 us (studies/scaling/kstep_profile.py's lockstep). But at
+# "funneled" MPICH spins in its waits without yielding the core: with more ranks than cores on a
+# node (the tests' 3 ranks on 2 cores) a short 3-rank gas run took 287 s against 10 s at
+# "multiple". So "funneled" only where the launcher says this node's ranks fit its cores.
+LOCAL_SIZE_VARIABLES = ("MPI_LOCALNRANKS", "OMPI_COMM_WORLD_LOCAL_SIZE")  # MPICH/Intel hydra; Open MPI
+
+
+def thread_level() -> str:
+    """ "funneled" when the ranks on this node fit the cores this process may use, else "multiple"
+    (also when the launcher does not say how many ranks share the node)."""
+    given = [os.environ.get(name, "") for name in LOCAL_SIZE_VARIABLES]
+    local = next((int(value) for value in given if value.isdigit()), None)
+    return "funneled" if local is not None and local <= len(os.sched_getaffinity(0)) else "multiple"
 
 
 def mpi():
-    """mpi4py's MPI module, MPI initialised at THREAD_LEVEL (the level is set before the first
-    import, which initialises MPI)."""
+    """mpi4py's MPI module, MPI initialised at `thread_level()` (set before the first import, which
+    initialises MPI)."""
     import mpi4py
 
-    mpi4py.rc.thread_level = THREAD_LEVEL
+    mpi4py.rc.thread_level = thread_level()
     from mpi4py import MPI
 
     return MPI

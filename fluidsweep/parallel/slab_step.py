@@ -3,8 +3,8 @@
 `slab_steps` runs one rank's share of up to n DEM steps (dem/integrate's step: half kick and
 drift, forces, half kick) between list builds, with the per-step exchanges inside the compiled
 loop (`native`): the forward ghost refresh (x, v, w of the ghosts, one MPI_Sendrecv with each
-neighbour, `exchange`) and one MPI_Allreduce(MAX) of three numbers. Python is entered only for a list build (migration and
-the new ghost lists), an output or a gas step.
+neighbour, `exchange`) and one MPI_Allreduce(MAX) of three numbers. Python is entered only for a
+list build (migration and the new ghost lists), an output or a gas step.
 
 One reduction a step instead of two: in the pass of the step's last half kick each rank computes
 what the next step's drift will give (the same operations in the same order, so the same bits:
